@@ -1,0 +1,84 @@
+# Every key of hmasar_ti with its default. Other YAML files in configs/ and
+# `dotted.key=value` overrides may only change keys that exist here.
+
+device: auto              # auto | cpu | cuda: where torch tensors and Taichi kernels run (cuda without a GPU is an error)
+seed: 0                   # base seed of the counter-based random generator (SPEC 1, Randomness)
+
+env:
+  map_size: 60            # H = W of the grid; smaller maps are padded with walls (kernel limit 256)
+  num_agents: 2           # N robots in the team (1..8)
+  num_targets: 6          # K moving targets (1..32)
+  max_steps: 250          # episode truncation step (the curriculum overrides it in training)
+  view_radius: [4, 5]     # each agent draws its view radius uniformly from this list each step; an int fixes it
+  start_radius: 3.0       # agents start within this Euclidean distance of the start centre (grows by 1 if too few cells)
+  collision: forbid       # forbid: blocked agents stay | reset: any collision ends the episode (HAPPO baseline)
+  scenario: alpha         # alpha: targets from the start | beta: targets appear once beta_spawn of the map is known
+  shared_map: true        # the team shares one known map (the only mode implemented)
+  stale_steps: 100        # tau = 0.3 * min(1, (now - last_seen) / stale_steps)
+  beta_spawn: 0.5         # beta: share of the map's free cells that must be known before targets appear
+  beta_min_explored: 2    # beta: targets placed on known (explored) free cells at spawn
+  target_exclusion_radius: 5  # alpha: targets start on cells not visible at this radius from any agent start
+
+maps:
+  source: "generated:512:0"   # npz file (optionally FILE.npz:START:STOP), PNG folder, ROS .yaml or generated:COUNT:SEED
+  largest_region: false   # true: keep the largest 4-connected free region of a map instead of rejecting it
+
+reward:
+  explore_scale: 0.1      # eq. 1 outer factor of r_e
+  explore_weight: 4.0     # eq. 1 weight of m_ex (newly known free cells in this agent's view)
+  collision_weight: 30.0  # eq. 1 weight of i_c
+  repeat_weight: 1.0      # eq. 1 weight of i_rep
+  repeat_count: 3         # i_rep applies when the cell occurs this many times ...
+  repeat_window: 10       # ... among the agent's last this-many positions
+  repeat_sign: toward     # toward: +1 when the move shortens the path to the stalest cell | literal: the paper's text (+1 when p_t < p_t+1)
+  find_reward: 0.1        # eq. 2 reward per target found by this agent this step
+  view_weight: 0.03       # eq. 2 weight of sum(1 - tau_i / 0.3) over visible free cells
+  view_offset: 1.0        # eq. 2 constant subtracted when no target is found
+
+algo:
+  name: hct               # training algorithm, a name registered in hmasar_ti.algorithms.ALGORITHMS
+  clip: 0.2               # eq. 9 epsilon: the policy ratio is clipped to [1 - clip, 1 + clip]
+  gamma: 0.99             # discount factor of the returns and of GAE
+  gae_lambda: 0.95        # GAE lambda (trace decay of the advantage estimate)
+  huber_delta: 10.0       # eq. 12 delta: the value loss is quadratic inside [-delta, delta], linear outside
+  value_clip: 0.2         # eq. 11 c: the new value may move at most this far from the rollout's value
+  entropy_coef: 0.01      # weight of the policy entropy bonus subtracted from the actor loss
+  max_grad_norm: 10.0     # global gradient-norm clip of each actor and the critic
+  lr: 5.0e-4              # Adam learning rate of the actors
+  critic_lr: 5.0e-4       # Adam learning rate of the critic
+  adam_eps: 1.0e-5        # Adam epsilon
+  ppo_epochs: 5           # passes over the rollout per agent update
+  num_minibatches: 1      # minibatches per pass (1 = the whole rollout at once)
+  normalize_advantages: true  # normalise A_pi over the rollout before eq. 10
+  share_actor: false      # true: one actor for all agents (MAPPO-style) | false: one per agent (HAPPO/HCT)
+  sequential: true        # true: agents update one after another with the eq. 10 factor | false: all at once, factor 1
+  fixed_order: false      # false: a fresh random agent order for the sequential update every iteration (HAPPO)
+  rollout_steps: 32       # environment steps per environment collected per iteration
+
+network:
+  conv_channels: [8, 32, 32]  # output channels of the 3x3 (stride 1), 2x2 (stride 2) and 5x5 (stride 5) convolutions (Fig. 4)
+  channel_hidden: 64      # hidden width of the channel block's MLP (over the 6x6 = 36 positions of each channel)
+  token_hidden: 64        # hidden width of the token block's MLP (over the channels of each position)
+  head_hidden: 64         # width of the fully connected layer between the mixer and the actor/critic head
+  mixer_blocks: 1         # number of (channel block, token block) pairs
+
+curriculum:
+  enabled: true           # false: no curriculum, every episode runs to env.max_steps (baselines)
+  e_min: 10               # eqs. 3-4 E_min: the first E and the step by which E grows
+  e_max: 250              # eqs. 3-4 E_max: the largest E
+  patience: 100           # eq. 3: E steps up after this many iterations without a new best mean reward
+  reset_best_on_step: true  # forget the best reward when E steps up (longer episodes change its scale)
+
+train:
+  name: hct               # run folder runs/<name>/
+  total_steps: 20000000   # environment steps (summed over environments) after which training stops
+  num_envs: 64            # environments simulated in parallel during training
+  seed: 1                 # seed of the training run (environments, network initialisation, sampling)
+  log_every: 1            # iterations between rows of metrics.csv
+  checkpoint_every: 50    # iterations between checkpoints in the run folder
+
+robot:
+  profile: turtlebot3_burger  # robot-level check: a profile name in configs/robots/ (turtlebot3_burger, turtlebot3_waffle_pi) or a path to a profile YAML
+  cell_size_m: 0.25       # side of one grid cell in metres (a 60x60 map is 15 m x 15 m)
+  step_period_s: 3.5      # seconds per env step: 3.5 s is the shortest half second that fits the slowest step (180 deg turn + one 0.25 m cell) of both profiles (Burger 3.23 s, Waffle Pi 3.37 s)
+  control_dt_s: 0.01      # control period of the base controller in the Euler replay (100 Hz; the slowest step must fit 4096 periods)

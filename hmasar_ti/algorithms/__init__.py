@@ -1,0 +1,30 @@
+"""Training algorithms (HCT, and the HAPPO/MAPPO baselines), each a small class behind a registry.
+
+`@register("hct") class HCT: ...` makes `ALGORITHMS["hct"]` the class that `algo.name: hct` selects.
+The loss terms they share live in `losses.py` as pure functions.
+"""
+from __future__ import annotations
+
+from typing import Callable, TypeVar
+
+T = TypeVar("T")
+
+ALGORITHMS: dict[str, type] = {}
+
+
+def register(name: str) -> Callable[[T], T]:
+    """Class decorator: add the class to ALGORITHMS under `name` (names are unique)."""
+    def wrap(cls: T) -> T:
+        if name in ALGORITHMS and ALGORITHMS[name] is not cls:
+            raise ValueError(f"algorithm {name!r} is already registered as {ALGORITHMS[name].__name__}")
+        ALGORITHMS[name] = cls  # type: ignore[assignment]
+        return cls
+    return wrap
+
+
+def get_algorithm(name: str) -> type:
+    """The class registered as `name`, or a KeyError listing the registered names."""
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        raise KeyError(f"unknown algorithm {name!r}; registered: {', '.join(sorted(ALGORITHMS)) or 'none'}") from None

@@ -1,0 +1,306 @@
+"""Configuration: `configs/default.yaml` is the single source of keys and defaults.
+
+`load_config(path, overrides)` starts from the defaults, merges one or more YAML
+files on top, then `dotted.key=value` overrides (values parsed as YAML). Every
+key must exist in the defaults and every value must have the default's type and
+lie in its range; anything else is a `ConfigError` naming the key and value.
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import os
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
+
+MAX_MAP_SIZE = 256      # kernels keep per-agent scratch of H*W cells; larger grids are refused
+MAX_AGENTS = 8
+MAX_TARGETS = 32
+MAX_VIEW_RADIUS = 15
+
+
+class ConfigError(ValueError):
+    """A config file, key or value is not what the defaults allow."""
+
+
+class Config(dict):
+    """A nested dict whose keys also read as attributes (`cfg.env.num_agents`)."""
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self[name]
+        except KeyError as exc:
+            raise AttributeError(f"config has no key {name!r}") from exc
+
+    def get_path(self, dotted: str) -> Any:
+        node: Any = self
+        for part in dotted.split("."):
+            node = node[part]
+        return node
+
+    def to_dict(self) -> dict:
+        return _plain(self)
+
+
+def _plain(node: Any) -> Any:
+    if isinstance(node, dict):
+        return {k: _plain(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_plain(v) for v in node]
+    return node
+
+
+def _wrap(node: Any) -> Any:
+    if isinstance(node, dict):
+        return Config({k: _wrap(v) for k, v in node.items()})
+    if isinstance(node, list):
+        return [_wrap(v) for v in node]
+    return node
+
+
+# ---------------------------------------------------------------- validators
+def _int_range(lo: int | None = None, hi: int | None = None) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        if isinstance(v, bool) or not isinstance(v, int):
+            return "an integer"
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            return f"an integer in [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        return None
+    return check
+
+
+def _float_range(lo: float | None = None, hi: float | None = None, open_lo: bool = False) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return "a number"
+        if lo is not None and (v < lo or (open_lo and v == lo)):
+            return f"a number {'>' if open_lo else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
+        if hi is not None and v > hi:
+            return f"a number <= {hi}" + (f" and {'>' if open_lo else '>='} {lo}" if lo is not None else "")
+        return None
+    return check
+
+
+def _choice(*options: str) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        return None if v in options else "one of " + ", ".join(options)
+    return check
+
+
+def _probability(v: Any) -> str | None:
+    return _float_range(0.0, 1.0)(v) and "a probability in [0, 1]"
+
+
+def _view_radius(v: Any) -> str | None:
+    values = v if isinstance(v, list) else [v]
+    if not values or any(isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= MAX_VIEW_RADIUS for x in values):
+        return f"an integer or a non-empty list of integers in [1, {MAX_VIEW_RADIUS}]"
+    return None
+
+
+def _true_only(v: Any) -> str | None:
+    return None if v is True else "true (a per-agent known map is not implemented)"
+
+
+def _string(v: Any) -> str | None:
+    return None if isinstance(v, str) and v else "a non-empty string"
+
+
+# Range checks beyond the type of the default. Keys absent here are checked by type alone.
+VALIDATORS: dict[str, Callable[[Any], str | None]] = {
+    "device": _choice("auto", "cpu", "cuda"),
+    "seed": _int_range(0, 2**32 - 1),
+    "env.map_size": _int_range(4, MAX_MAP_SIZE),
+    "env.num_agents": _int_range(1, MAX_AGENTS),
+    "env.num_targets": _int_range(1, MAX_TARGETS),
+    "env.max_steps": _int_range(1, 1_000_000),
+    "env.view_radius": _view_radius,
+    "env.start_radius": _float_range(0.0),
+    "env.collision": _choice("forbid", "reset"),
+    "env.scenario": _choice("alpha", "beta"),
+    "env.shared_map": _true_only,
+    "env.stale_steps": _int_range(1),
+    "env.beta_spawn": _probability,
+    "env.beta_min_explored": _int_range(0, MAX_TARGETS),
+    "env.target_exclusion_radius": _int_range(0, MAX_VIEW_RADIUS),
+    "maps.source": _string,
+    "robot.profile": _string,
+    "robot.cell_size_m": _float_range(0.0, 100.0, open_lo=True),
+    "robot.step_period_s": _float_range(0.0, 3600.0, open_lo=True),
+    "robot.control_dt_s": _float_range(0.0, 1.0, open_lo=True),
+    "reward.repeat_count": _int_range(1),
+    "reward.repeat_window": _int_range(1, 64),
+    "reward.repeat_sign": _choice("toward", "literal"),
+    "algo.name": _string,
+    "algo.clip": _float_range(0.0, 1.0, open_lo=True),
+    "algo.gamma": _probability,
+    "algo.gae_lambda": _probability,
+    "algo.huber_delta": _float_range(0.0, open_lo=True),
+    "algo.value_clip": _float_range(0.0, open_lo=True),
+    "algo.entropy_coef": _float_range(0.0),
+    "algo.max_grad_norm": _float_range(0.0, open_lo=True),
+    "algo.lr": _float_range(0.0, 1.0, open_lo=True),
+    "algo.critic_lr": _float_range(0.0, 1.0, open_lo=True),
+    "algo.adam_eps": _float_range(0.0, 1.0, open_lo=True),
+    "algo.ppo_epochs": _int_range(1, 1000),
+    "algo.num_minibatches": _int_range(1),
+    "algo.rollout_steps": _int_range(1),
+    "network.conv_channels": lambda v: None if (
+        isinstance(v, list) and len(v) == 3
+        and all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= 1024 for x in v)) else (
+        "a list of 3 integers in [1, 1024] (channels of the 3x3, 2x2 and 5x5 convolutions)"),
+    "network.channel_hidden": _int_range(1, 4096),
+    "network.token_hidden": _int_range(1, 4096),
+    "network.head_hidden": _int_range(1, 4096),
+    "network.mixer_blocks": _int_range(1, 16),
+    "curriculum.e_min": _int_range(1, 1_000_000),
+    "curriculum.e_max": _int_range(1, 1_000_000),
+    "curriculum.patience": _int_range(1),
+    "train.name": lambda v: _string(v) or (
+        None if "/" not in v and "\\" not in v and v not in (".", "..") else "a folder name without / or \\"),
+    "train.total_steps": _int_range(1),
+    "train.num_envs": _int_range(1, 1_000_000),
+    "train.seed": _int_range(0, 2**32 - 1),
+    "train.log_every": _int_range(1),
+    "train.checkpoint_every": _int_range(1),
+}
+
+
+def register_validator(key: str, check: Callable[[Any], str | None]) -> None:
+    """Let a module that adds keys to default.yaml add their range checks."""
+    VALIDATORS[key] = check
+
+
+# ---------------------------------------------------------------- loading
+def _read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path} is not valid YAML: {exc}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path} must hold a mapping of keys, got {type(data).__name__}")
+    return data
+
+
+def _all_keys(node: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for k, v in node.items():
+        full = f"{prefix}{k}"
+        keys.append(full)
+        if isinstance(v, dict):
+            keys.extend(_all_keys(v, full + "."))
+    return keys
+
+
+def _unknown_key(key: str, defaults: dict, where: str) -> ConfigError:
+    near = difflib.get_close_matches(key, _all_keys(defaults), n=1, cutoff=0.0)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return ConfigError(f"unknown config key {key!r} in {where}{hint}")
+
+
+def _type_ok(default: Any, value: Any) -> bool:
+    if default is None:
+        return True
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, str):
+        return isinstance(value, str)
+    if isinstance(default, list):
+        # list keys also take a scalar of the element type (e.g. view_radius: 4, agents: 2)
+        return True
+    return isinstance(value, type(default))
+
+
+def _merge(base: dict, update: dict, defaults: dict, where: str, root: dict, prefix: str = "") -> None:
+    for key, value in update.items():
+        full = f"{prefix}{key}"
+        if key not in defaults:
+            raise _unknown_key(full, root, where)
+        default = defaults[key]
+        if isinstance(default, dict):
+            if not isinstance(value, dict):
+                raise ConfigError(f"config key {full!r} in {where} must be a mapping of sub-keys, got {value!r}")
+            _merge(base[key], value, default, where, root, full + ".")
+            continue
+        if not _type_ok(default, value):
+            raise ConfigError(
+                f"config key {full!r} in {where} has value {value!r} of type {type(value).__name__}; "
+                f"expected {type(default).__name__} like the default {default!r}")
+        base[key] = float(value) if isinstance(default, float) else value
+
+
+def _validate(cfg: dict, where: str) -> None:
+    for key, check in VALIDATORS.items():
+        try:
+            value = Config.get_path(cfg, key)  # type: ignore[arg-type]
+        except KeyError:
+            continue
+        problem = check(value)
+        if problem:
+            raise ConfigError(f"config key {key!r} has value {value!r} ({where}); expected {problem}")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} must look like dotted.key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"override {text!r} has an empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"override {text!r}: value is not valid YAML: {exc}") from exc
+    return key, value
+
+
+def _nest(key: str, value: Any) -> dict:
+    out: dict = {}
+    node = out
+    parts = key.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return out
+
+
+def load_config(path: str | os.PathLike | Iterable[str | os.PathLike] | None = None,
+                overrides: Iterable[str] = ()) -> Config:
+    """Defaults, then each YAML file in `path` (one path or a list), then overrides."""
+    defaults = _read_yaml(DEFAULT_CONFIG)
+    cfg = copy.deepcopy(defaults)
+    paths: list = [] if path is None else ([path] if isinstance(path, (str, os.PathLike)) else list(path))
+    sources = []
+    for p in paths:
+        p = Path(p)
+        if p.resolve() == DEFAULT_CONFIG.resolve():
+            continue
+        _merge(cfg, _read_yaml(p), defaults, str(p), defaults)
+        sources.append(str(p))
+    for text in overrides:
+        key, value = parse_override(text)
+        _merge(cfg, _nest(key, value), defaults, f"override {text!r}", defaults)
+        sources.append(text)
+    _validate(cfg, "after merging " + (", ".join(sources) if sources else "defaults"))
+    return _wrap(cfg)
+
+
+def save_config(cfg: dict, path: str | os.PathLike) -> None:
+    """Write the merged config atomically (write, then rename)."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(yaml.safe_dump(_plain(cfg), sort_keys=False))
+    os.replace(tmp, path)

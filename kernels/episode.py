@@ -1,0 +1,31 @@
+"""Episode start: forget the known map, place agents (and alpha targets), draw the step limit (SPEC 1)."""
+import taichi as ti
+
+from .common import I8_3, I32_1, I32_2, I32_3, I32_4, STREAM_STEP_LIMIT, U8_1, U8_3, below, draw_u32
+from .movement import place_agents
+from .targets import place_targets_alpha
+from .timestamps import clear_env
+
+
+@ti.kernel
+def start_episodes(maps: U8_3, map_start: I32_2, free_count: I32_1, known: I8_3, last_seen: I32_3, episode: I32_1,
+                   step: I32_1, found: I32_1, spawned: I32_1, step_limit: I32_1, known_free: I32_1,
+                   agent_pos: I32_3, history: I32_4, target_pos: I32_3, mask: U8_1, seed: ti.u32,
+                   start_radius: ti.f32, exclusion_radius: ti.i32, alpha: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32):
+    """Start the episode `episode[e]` in every masked environment e (the first view comes after)."""
+    for e in range(agent_pos.shape[0]):
+        if mask[e]:
+            ep = episode[e]
+            clear_env(known, last_seen, e)
+            known_free[e] = 0
+            step[e] = 0
+            found[e] = 0
+            step_limit[e] = limit_lo + below(draw_u32(seed, ep, 0, STREAM_STEP_LIMIT, 0, 0), limit_hi - limit_lo + 1)
+            place_agents(maps, map_start, free_count, agent_pos, history, e, ep, seed, start_radius)
+            for k in range(target_pos.shape[1]):
+                target_pos[e, k, 0] = -1
+                target_pos[e, k, 1] = -1
+            spawned[e] = 0
+            if alpha:
+                place_targets_alpha(maps, agent_pos, target_pos, e, ep, seed, exclusion_radius)
+                spawned[e] = 1

@@ -1,0 +1,67 @@
+"""The per-agent observation of SPEC 2 (Fig. 4): the team's timestamp map plus position marks."""
+import taichi as ti
+
+from .common import F32_4, FREE, I8_3, I32_1, I32_3, I32_4, U8_1, WALL
+
+UNKNOWN_VALUE = 0.5
+WALL_VALUE = 1.0
+TAU_MAX = 0.3
+SELF_MARKS = (-4.5, -5.5, -6.5)  # this agent now, 1 and 2 steps ago
+OTHER_MARK = 5.5
+
+
+@ti.func
+def cell_value(known: ti.template(), last_seen: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32, now: ti.i32,
+               stale_steps: ti.i32) -> ti.f32:
+    k = known[e, r, c]
+    v = UNKNOWN_VALUE
+    if k == WALL:
+        v = WALL_VALUE
+    elif k == FREE:
+        v = TAU_MAX * ti.min(1.0, ti.cast(now - last_seen[e, r, c], ti.f32) / stale_steps)
+    return v
+
+
+@ti.func
+def trail_cell(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti.i32) -> ti.math.ivec2:
+    """Position `back` steps ago; before the agent has it, its start cell."""
+    slot = ti.max(t - back, 0) % history.shape[2]
+    return ti.math.ivec2(history[e, a, slot, 0], history[e, a, slot, 1])
+
+
+@ti.func
+def write_marks(obs: ti.template(), history: ti.template(), agent_pos: ti.template(), e: ti.i32, t: ti.i32):
+    num_agents = agent_pos.shape[1]
+    for a in range(num_agents):
+        # lowest value first so that where marks overlap the highest one stays
+        for back in ti.static(range(2, -1, -1)):
+            cell = trail_cell(history, e, a, t, back)
+            if ti.static(back == 0):
+                cell = ti.math.ivec2(agent_pos[e, a, 0], agent_pos[e, a, 1])
+            obs[e, a, cell[0], cell[1]] = SELF_MARKS[back]
+        for b in range(num_agents):
+            if b != a:
+                obs[e, a, agent_pos[e, b, 0], agent_pos[e, b, 1]] = OTHER_MARK
+
+
+@ti.kernel
+def build_observation(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, history: I32_4, obs: F32_4,
+                      mask: U8_1, stale_steps: ti.i32, all_envs: ti.template()):
+    """obs (E, N, H, W). `all_envs` builds every environment with one thread per cell; otherwise
+    only the masked environments (the final observations of finished episodes), one thread each."""
+    num_agents = obs.shape[1]
+    if ti.static(all_envs):
+        for e, r, c in known:
+            v = cell_value(known, last_seen, e, r, c, step[e], stale_steps)
+            for a in range(num_agents):
+                obs[e, a, r, c] = v
+        for e in range(obs.shape[0]):
+            write_marks(obs, history, agent_pos, e, step[e])
+    else:
+        for e in range(obs.shape[0]):
+            if mask[e]:
+                for r, c in ti.ndrange(known.shape[1], known.shape[2]):
+                    v = cell_value(known, last_seen, e, r, c, step[e], stale_steps)
+                    for a in range(num_agents):
+                        obs[e, a, r, c] = v
+                write_marks(obs, history, agent_pos, e, step[e])

@@ -1,0 +1,130 @@
+"""Targets: placement, the random walk of Fig. 1, detection and the beta-scenario spawn (SPEC 1)."""
+import taichi as ti
+
+from .common import (FREE, I8_3, I32_1, I32_2, I32_3, STREAM_BETA_SPAWN, STREAM_TARGET_PLACE, STREAM_TARGET_WALK,
+                     U8_3, below, draw_u32, is_wall, map_of)
+from .visibility import visible
+
+
+@ti.kernel
+def walk_targets(maps: U8_3, episode: I32_1, step: I32_1, target_pos: I32_3, seed: ti.u32):
+    """Each active target picks uniformly among {stay} and its free 4-neighbours."""
+    for e, k in ti.ndrange(target_pos.shape[0], target_pos.shape[1]):
+        r = target_pos[e, k, 0]
+        c = target_pos[e, k, 1]
+        if r >= 0:
+            m = map_of(episode[e], maps.shape[0])
+            up = 1 - is_wall(maps, m, r - 1, c)
+            down = 1 - is_wall(maps, m, r + 1, c)
+            left = 1 - is_wall(maps, m, r, c - 1)
+            right = 1 - is_wall(maps, m, r, c + 1)
+            pick = below(draw_u32(seed, episode[e], step[e], STREAM_TARGET_WALK, k, 0), 1 + up + down + left + right)
+            # pick 0 = stay, then the free neighbours in the order up, down, left, right
+            if pick > 0 and up:
+                pick -= 1
+                if pick == 0:
+                    r -= 1
+            if pick > 0 and down:
+                pick -= 1
+                if pick == 0:
+                    r += 1
+            if pick > 0 and left:
+                pick -= 1
+                if pick == 0:
+                    c -= 1
+            if pick > 0 and right:
+                pick -= 1
+                if pick == 0:
+                    c += 1
+            target_pos[e, k, 0] = r
+            target_pos[e, k, 1] = c
+
+
+@ti.func
+def hidden_from_starts(maps: ti.template(), m: ti.i32, agent_pos: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32,
+                       radius: ti.i32) -> ti.i32:
+    hidden = 1
+    for a in range(agent_pos.shape[1]):
+        if visible(maps, m, agent_pos[e, a, 0], agent_pos[e, a, 1], r, c, radius):
+            hidden = 0
+    return hidden
+
+
+@ti.func
+def place_targets_alpha(maps: ti.template(), agent_pos: ti.template(), target_pos: ti.template(), e: ti.i32,
+                        episode: ti.i32, seed: ti.u32, exclusion_radius: ti.i32):
+    """Scenario alpha: targets start independently and uniformly on free cells not visible at
+    `exclusion_radius` from any agent's start cell (all free cells if no such cell exists)."""
+    m = map_of(episode, maps.shape[0])
+    eligible = 0
+    for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+        if maps[m, r, c] == 0 and hidden_from_starts(maps, m, agent_pos, e, r, c, exclusion_radius):
+            eligible += 1
+    use_all = eligible == 0
+    if use_all:
+        for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+            if maps[m, r, c] == 0:
+                eligible += 1
+    for k in range(target_pos.shape[1]):
+        pick = below(draw_u32(seed, episode, 0, STREAM_TARGET_PLACE, k, 0), eligible)
+        seen = 0
+        for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+            if maps[m, r, c] == 0 and (use_all or hidden_from_starts(maps, m, agent_pos, e, r, c, exclusion_radius)):
+                if seen == pick:
+                    target_pos[e, k, 0] = r
+                    target_pos[e, k, 1] = c
+                seen += 1
+
+
+@ti.func
+def spawn_beta(maps: ti.template(), known: ti.template(), last_seen: ti.template(), target_pos: ti.template(),
+               e: ti.i32, m: ti.i32, episode: ti.i32, now: ti.i32, seed: ti.u32, min_explored: ti.i32):
+    """Scenario beta: all K targets appear at once on free cells no agent sees now; the first
+    `min_explored` of them on known free cells (fewer when none exists), the rest on any such cell."""
+    hidden = 0
+    hidden_known = 0
+    for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+        if maps[m, r, c] == 0 and last_seen[e, r, c] != now:
+            hidden += 1
+            if known[e, r, c] == FREE:
+                hidden_known += 1
+    for k in range(target_pos.shape[1]):
+        on_known = k < min_explored and hidden_known > 0
+        pool = hidden_known if on_known else hidden
+        if pool > 0:
+            pick = below(draw_u32(seed, episode, now, STREAM_BETA_SPAWN, k, 0), pool)
+            seen = 0
+            for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+                if maps[m, r, c] == 0 and last_seen[e, r, c] != now and (not on_known or known[e, r, c] == FREE):
+                    if seen == pick:
+                        target_pos[e, k, 0] = r
+                        target_pos[e, k, 1] = c
+                    seen += 1
+
+
+@ti.kernel
+def detect_and_spawn(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, step: I32_1, agent_pos: I32_3,
+                     view_r: I32_2, target_pos: I32_3, found: I32_1, found_by: I32_2, spawned: I32_1,
+                     known_free: I32_1, free_count: I32_1, seed: ti.u32, beta_spawn: ti.f32, min_explored: ti.i32):
+    """Every active target on a cell some agent sees is found and removed (each agent that sees
+    it is credited); then, in beta, targets spawn once enough of the map is known."""
+    for e in range(agent_pos.shape[0]):
+        m = map_of(episode[e], maps.shape[0])
+        for a in range(agent_pos.shape[1]):
+            found_by[e, a] = 0
+        for k in range(target_pos.shape[1]):
+            r = target_pos[e, k, 0]
+            c = target_pos[e, k, 1]
+            if r >= 0:
+                seen = 0
+                for a in range(agent_pos.shape[1]):
+                    if visible(maps, m, agent_pos[e, a, 0], agent_pos[e, a, 1], r, c, view_r[e, a]):
+                        found_by[e, a] += 1
+                        seen = 1
+                if seen:
+                    target_pos[e, k, 0] = -1
+                    target_pos[e, k, 1] = -1
+                    found[e] += 1
+        if spawned[e] == 0 and ti.cast(known_free[e], ti.f32) >= beta_spawn * ti.cast(free_count[m], ti.f32):
+            spawn_beta(maps, known, last_seen, target_pos, e, m, episode[e], step[e], seed, min_explored)
+            spawned[e] = 1

@@ -1,0 +1,60 @@
+"""Shared helpers: small hand-made map sets and a config for them."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+os.environ.setdefault("TI_OFFLINE_CACHE_FILE_PATH", str(ROOT / ".ti_cache"))
+
+SHARED_MAPS = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+
+
+def grid(text: str) -> np.ndarray:
+    """A map from rows of '#' (wall) and '.' (free)."""
+    rows = [r.strip() for r in text.strip().splitlines()]
+    return np.array([[ch == "#" for ch in r] for r in rows], dtype=np.uint8)
+
+
+def mapset(*walls: np.ndarray, start=None) -> SimpleNamespace:
+    return SimpleNamespace(walls=np.stack(walls), start=start, source="test maps")
+
+
+def random_maps(count: int, size: int, seed: int, wall_share: float = 0.25) -> SimpleNamespace:
+    """Open rooms with random wall cells and a few walls segments, border walls."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        w = (rng.random((size, size)) < wall_share).astype(np.uint8)
+        w[0, :] = w[-1, :] = w[:, 0] = w[:, -1] = 1
+        out.append(w)
+    return mapset(*out)
+
+
+def make_cfg(*overrides: str):
+    from hmasar_ti import load_config
+    return load_config(None, ["device=cpu", *overrides])
+
+
+def place_agents(env, e: int, cells) -> None:
+    """Put env e's agents on `cells` now, as if they had stood there since the last step."""
+    import torch
+    t = int(env.step_count[e])
+    for a, (r, c) in enumerate(cells):
+        env.agent_pos[e, a] = torch.tensor([r, c], dtype=torch.int32)
+        for back in range(env.history.shape[2]):
+            env.history[e, a, (t - back) % env.history.shape[2]] = torch.tensor([r, c], dtype=torch.int32)
+
+
+@pytest.fixture
+def shared_maps_path():
+    if not SHARED_MAPS.is_file():
+        pytest.skip(f"{SHARED_MAPS} is absent")
+    return SHARED_MAPS
