@@ -89,7 +89,7 @@ class SearchEnv:
             bad = np.flatnonzero(walls[np.arange(len(walls)), start[:, 0].clip(0, S - 1), start[:, 1].clip(0, S - 1)]
                                  | (start[:, 0] < 0) | (start[:, 0] >= S) | (start[:, 1] < 0) | (start[:, 1] >= S))
             if len(bad):
-                raise EnvError(f"map set {source!r}: start cell {tuple(start[bad[0]])} of map {bad[0]} is not a free cell")
+                raise EnvError(f"map set {source!r}: start cell {tuple(int(x) for x in start[bad[0]])} of map {bad[0]} is not a free cell")
         self.num_maps = len(walls)
 
         dev = self.device

@@ -1,11 +1,12 @@
 """Procedural indoor maps in the style of the DungeonMaps set.
 
 Each map is drawn on a coarse lattice of 4x4-cell units so that every edge
-aligns: rectangular rooms of 1-3 x 1-4 units (4..12 x 4..16 cells) with at least
-one unit of wall between them, joined by L-shaped corridors 2-4 cells wide (a
-minimum spanning tree over the rooms, plus 0-2 extra corridors that close loops),
-plus 1-3 corridors that leave a room and end blind (dead ends, unless they happen
-to run into another room or corridor). The picture fills rows 0..44 and columns
+aligns: 3..7 rectangular rooms of 1-3 x 1-3 units (4..12 cells a side, at least
+2 units) with at least one unit of wall between them, joined by L-shaped
+corridors 2-4 cells wide (mostly 3) that run inside one lattice unit: a minimum
+spanning tree over the rooms, plus 1-3 extra corridors that close loops, plus 1-2
+corridors that leave a room and end blind (dead ends, unless they happen to run
+into another room or corridor). The picture fills rows 0..44 and columns
 0..59 of the grid with a wall margin of at least 2 cells (so the outer border is
 wall), rows 45.. and columns 60.. are walls. A drawing is kept when its free cells
 number 250..1000 (the DungeonMaps set: 242..983, median 609); it is one
@@ -54,11 +55,11 @@ def generate_grid(rng: np.random.Generator, map_size: int = 60) -> tuple[np.ndar
         units = np.zeros((ur, uc), dtype=bool)        # room units, for overlap tests
         free = np.zeros((rows, cols), dtype=bool)
         rooms: list[tuple[int, int, int, int]] = []     # (r0, c0, h, w) in units
-        n_rooms = max(1, int(round(rng.integers(4, 9) * min(1.0, scale ** 0.5))))
+        n_rooms = max(1, int(round(rng.integers(3, 8) * min(1.0, scale ** 0.5))))
         for _r in range(n_rooms):
             for _try in range(30):
                 h = int(rng.integers(1, min(3, ur) + 1))
-                w = int(rng.integers(1, min(4, uc) + 1))
+                w = int(rng.integers(1, min(3, uc) + 1))
                 if h * w < 2 and ur * uc >= 4:
                     continue
                 r0 = int(rng.integers(0, ur - h + 1))
@@ -82,7 +83,7 @@ def generate_grid(rng: np.random.Generator, map_size: int = 60) -> tuple[np.ndar
             return r0 + int(rng.integers(0, h)), c0 + int(rng.integers(0, w))
 
         def corridor(a: tuple[int, int], b: tuple[int, int]) -> None:
-            wd = int(rng.choice((2, 3, 3, 4)))
+            wd = int(rng.choice((2, 3, 3, 3, 4)))
             off = int(rng.integers(0, UNIT - wd + 1))
             if rng.random() < 0.5:          # horizontal first: along row a[0], then column b[1]
                 corner = (a[0], b[1])
@@ -110,14 +111,14 @@ def generate_grid(rng: np.random.Generator, map_size: int = 60) -> tuple[np.ndar
         if n >= 3:
             others = sorted((dist[i, j], i, j) for i in range(n) for j in range(i + 1, n)
                             if (i, j) not in tree_edges)
-            for _k in range(int(rng.integers(0, 3))):
+            for _k in range(int(rng.integers(1, 4))):
                 if not others:
                     break
                 pick = int(rng.integers(0, min(3, len(others))))
                 _, i, j = others.pop(pick)
                 corridor(attach(rooms[i]), attach(rooms[j]))
         # dead ends: corridors that leave a room and stop
-        for _k in range(int(rng.integers(1, 4))):
+        for _k in range(int(rng.integers(1, 3))):
             room = rooms[int(rng.integers(0, n))]
             a = attach(room)
             r0, c0, h, w = room

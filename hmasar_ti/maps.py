@@ -69,7 +69,7 @@ class MapSet:
         w = np.asarray(self.walls)
         if w.ndim != 3 or w.shape[1] != w.shape[2]:
             raise MapError(f"map set {self.source!r}: walls must have shape (M, S, S), got {w.shape}")
-        if np.issubdtype(w.dtype, np.floating) or w.dtype == bool or w.dtype != np.uint8:
+        if w.dtype != np.uint8 or (w.size and w.max() > 1):
             w = (w != 0).astype(np.uint8)
         self.walls = np.ascontiguousarray(w)
         if self.start is not None:

@@ -11,18 +11,6 @@ OTHER_MARK = 5.5
 
 
 @ti.func
-def cell_value(known: ti.template(), last_seen: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32, now: ti.i32,
-               stale_steps: ti.i32) -> ti.f32:
-    k = known[e, r, c]
-    v = UNKNOWN_VALUE
-    if k == WALL:
-        v = WALL_VALUE
-    elif k == FREE:
-        v = TAU_MAX * ti.min(1.0, ti.cast(now - last_seen[e, r, c], ti.f32) / stale_steps)
-    return v
-
-
-@ti.func
 def trail_cell(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti.i32) -> ti.math.ivec2:
     """Position `back` steps ago; before the agent has it, its start cell."""
     slot = ti.max(t - back, 0) % history.shape[2]
@@ -44,24 +32,33 @@ def write_marks(obs: ti.template(), history: ti.template(), agent_pos: ti.templa
                 obs[e, a, agent_pos[e, b, 0], agent_pos[e, b, 1]] = OTHER_MARK
 
 
+@ti.func
+def write_row(obs: ti.template(), known: ti.template(), last_seen: ti.template(), e: ti.i32, r: ti.i32, now: ti.i32,
+              inv_stale: ti.f32):
+    """One map row of every agent's observation: the team map is the same for all of them."""
+    for c in range(known.shape[2]):
+        k = known[e, r, c]
+        age = ti.cast(now - last_seen[e, r, c], ti.f32)
+        v = ti.select(k == WALL, WALL_VALUE, ti.select(k == FREE, TAU_MAX * ti.min(1.0, age * inv_stale),
+                                                       UNKNOWN_VALUE))
+        for a in range(obs.shape[1]):
+            obs[e, a, r, c] = v
+
+
 @ti.kernel
 def build_observation(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, history: I32_4, obs: F32_4,
                       mask: U8_1, stale_steps: ti.i32, all_envs: ti.template()):
-    """obs (E, N, H, W). `all_envs` builds every environment with one thread per cell; otherwise
+    """obs (E, N, H, W). `all_envs` builds every environment, one thread per map row; otherwise
     only the masked environments (the final observations of finished episodes), one thread each."""
-    num_agents = obs.shape[1]
+    inv_stale = 1.0 / stale_steps
     if ti.static(all_envs):
-        for e, r, c in known:
-            v = cell_value(known, last_seen, e, r, c, step[e], stale_steps)
-            for a in range(num_agents):
-                obs[e, a, r, c] = v
+        for e, r in ti.ndrange(obs.shape[0], obs.shape[2]):
+            write_row(obs, known, last_seen, e, r, step[e], inv_stale)
         for e in range(obs.shape[0]):
             write_marks(obs, history, agent_pos, e, step[e])
     else:
         for e in range(obs.shape[0]):
             if mask[e]:
-                for r, c in ti.ndrange(known.shape[1], known.shape[2]):
-                    v = cell_value(known, last_seen, e, r, c, step[e], stale_steps)
-                    for a in range(num_agents):
-                        obs[e, a, r, c] = v
+                for r in range(obs.shape[2]):
+                    write_row(obs, known, last_seen, e, r, step[e], inv_stale)
                 write_marks(obs, history, agent_pos, e, step[e])

@@ -63,8 +63,10 @@ Per (env, agent) thread: the commands are sampled from the analytic profile at t
 control period of length dt (zero-order hold over the period; the midpoint makes the held command
 the mean velocity of the period on each linear piece of the profile), clamped as above, and
 integrated with x += v cos(theta) dt, y += v sin(theta) dt, theta += omega dt for
-ceil(duration / dt) periods. The outputs are the distance of the end position from the target cell
-centre and the absolute wrapped difference of the end heading from the move's heading. With
+ceil(duration / dt) periods (a period's command is a pure rotation or a pure translation, so the
+loop runs the update specialised to v = 0 or omega = 0, which is the general one bit for bit, and
+evaluates cos/sin once per straight segment). The outputs are the distance of the end position
+from the target cell centre and the absolute wrapped difference of the end heading from the move's heading. With
 dt = 0.01 s the error comes only from the profile's kinks (a few 1e-5 m / rad); commands planned
 above the clamp limits (e.g. omega 2.84 rad/s on a Burger, whose wheels allow 2.75) show up as a
 heading error. The replay is bounded to MAX_REPLAY_TICKS periods per step: a longer step is
@@ -237,34 +239,29 @@ def _step(prev_pos: ti.template(), new_pos: ti.template(),
         x = 0.0
         y = 0.0
         th = 0.0        # rotation relative to the start heading
-        c = ti.cos(theta0)
-        s = ti.sin(theta0)
-        stale = 0
+        c = 0.0
+        s = 0.0
+        stale = 1
         for k in range(n_ticks):
             tm = (ti.cast(k, ti.f32) + 0.5) * dt_eff
-            v = 0.0
-            w = 0.0
             if tm < t_r:
+                # rotation command (v = 0): clamp |omega|, then saturate the wheels' rim speeds
+                # +-omega L/2: the general update (see the module doc) with v = 0, bit for bit
                 w = sgn * _profile_vel(tm, t_r, pk_w, ta_r, tc_r, alpha)
+                w = ti.min(ti.max(w, -w_clamp), w_clamp)
+                wr = ti.min(ti.max(w * half, -wheel_clamp), wheel_clamp)
+                th += (wr / half) * dt_eff
+                stale = 1
             else:
+                # straight command (omega = 0): both wheels at v, clamped by |v| and the wheel limit
                 v = _profile_vel(tm - t_r, t_l, pk_v, ta_l, tc_l, acc)
-            # base controller: clamp the commands, then saturate each wheel's rim speed
-            v = ti.min(ti.max(v, -v_clamp), v_clamp)
-            w = ti.min(ti.max(w, -w_clamp), w_clamp)
-            wr = ti.min(ti.max(v + w * half, -wheel_clamp), wheel_clamp)
-            wl = ti.min(ti.max(v - w * half, -wheel_clamp), wheel_clamp)
-            v = 0.5 * (wr + wl)
-            w = (wr - wl) / (2.0 * half)
-            if v != 0.0:
+                v = ti.min(ti.max(ti.min(ti.max(v, -v_clamp), v_clamp), -wheel_clamp), wheel_clamp)
                 if stale == 1:
                     c = ti.cos(theta0 + th)
                     s = ti.sin(theta0 + th)
                     stale = 0
                 x += v * c * dt_eff
                 y += v * s * dt_eff
-            if w != 0.0:
-                th += w * dt_eff
-                stale = 1
         tx = cell * ti.cast(dc, ti.f32)
         ty = -cell * ti.cast(dr, ti.f32)
         pos_err = ti.sqrt((x - tx) * (x - tx) + (y - ty) * (y - ty))

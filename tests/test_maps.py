@@ -39,7 +39,9 @@ def padded(g: np.ndarray, size: int = 60) -> np.ndarray:
 
 
 def write_npz(path: Path, grids: np.ndarray, start=None, names=None, **override) -> Path:
-    """An npz in the maps/README.md format; `override` replaces (or, with None, drops) keys."""
+    """An npz in the maps/README.md format; `override` replaces (or, with None, drops) keys,
+    `start_raw` replaces the start key as given."""
+    start_raw = override.pop("start_raw", None)
     grids = np.asarray(grids, dtype=np.uint8)
     data = {"walls": np.packbits(grids, axis=-1), "shape": np.asarray(grids.shape, dtype=np.int64)}
     if start is not None:
@@ -47,6 +49,8 @@ def write_npz(path: Path, grids: np.ndarray, start=None, names=None, **override)
     if names is not None:
         data["name"] = np.asarray(names)
     data.update(override)
+    if start_raw is not None:
+        data["start"] = start_raw
     data = {k: v for k, v in data.items() if v is not None}
     np.savez_compressed(path, **data)
     return path
@@ -570,9 +574,9 @@ def test_npz_format_errors(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"this is not a zip file at all")
     with pytest.raises(MapError, match=r"junk\.npz.*not a readable npz file"):
         load_maps(tmp_path / "junk.npz")
-    with pytest.raises(MapError, match=r"nowalls\.npz has no key 'walls'"):
+    with pytest.raises(MapError, match=r"nowalls\.npz' has no key 'walls'"):
         load_maps(write_npz(tmp_path / "nowalls.npz", g, walls=None), map_size=8)
-    with pytest.raises(MapError, match=r"noshape\.npz has no key 'shape'"):
+    with pytest.raises(MapError, match=r"noshape\.npz' has no key 'shape'"):
         load_maps(write_npz(tmp_path / "noshape.npz", g, shape=None), map_size=8)
     with pytest.raises(MapError, match=r"wshape\.npz.*'walls' must be uint8 of shape \(1, 8, 1\).*shape \(1, 8, 2\)"):
         load_maps(write_npz(tmp_path / "wshape.npz", g, walls=np.zeros((1, 8, 2), np.uint8)), map_size=8)
@@ -581,7 +585,7 @@ def test_npz_format_errors(tmp_path):
     with pytest.raises(MapError, match=r"sshape\.npz.*'shape' must be 3 integers"):
         load_maps(write_npz(tmp_path / "sshape.npz", g, shape=np.array([1.0, 8.0, 8.0])), map_size=8)
     with pytest.raises(MapError, match=r"start\.npz.*'start' must be integer of shape \(1, 2\).*float64"):
-        load_maps(write_npz(tmp_path / "start.npz", g, **{"start": np.array([[1.0, 1.0]])}), map_size=8)
+        load_maps(write_npz(tmp_path / "start.npz", g, start_raw=np.array([[1.0, 1.0]])), map_size=8)
     with pytest.raises(MapError, match=r"start2\.npz.*'start' must be integer of shape \(1, 2\).*shape \(2, 2\)"):
         load_maps(write_npz(tmp_path / "start2.npz", g, start=[[1, 1], [1, 2]]), map_size=8)
     with pytest.raises(MapError, match=r"name\.npz.*'name' must be strings of shape \(1,\)"):

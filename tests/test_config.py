@@ -1,0 +1,67 @@
+"""load_config: merging, overrides and every kind of bad input, with the error text checked."""
+import pytest
+import yaml
+
+from hmasar_ti import ConfigError, load_config
+from hmasar_ti.config import DEFAULT_CONFIG
+
+
+def test_defaults_and_overrides_merge():
+    cfg = load_config(None, ["env.num_agents=4", "env.view_radius=5", "reward.explore_weight=2"])
+    assert cfg.env.num_agents == 4 and cfg.env.view_radius == 5
+    assert cfg.reward.explore_weight == 2.0 and isinstance(cfg.reward.explore_weight, float)
+    assert cfg.env.max_steps == 250 and cfg["env"]["scenario"] == "alpha"
+
+
+def test_yaml_files_merge_in_order(tmp_path):
+    a = tmp_path / "a.yaml"
+    b = tmp_path / "b.yaml"
+    a.write_text("env:\n  num_agents: 3\n  scenario: beta\n")
+    b.write_text("env:\n  num_agents: 5\n")
+    cfg = load_config([a, b], ["env.max_steps=40"])
+    assert (cfg.env.num_agents, cfg.env.scenario, cfg.env.max_steps) == (5, "beta", 40)
+
+
+def test_every_default_key_has_a_comment():
+    for line in DEFAULT_CONFIG.read_text().splitlines():
+        if ":" in line and not line.strip().startswith("#") and not line.rstrip().endswith(":"):
+            assert "#" in line, f"key without a comment in default.yaml: {line!r}"
+
+
+@pytest.mark.parametrize("override,pattern", [
+    ("env.num_agnts=2", r"unknown config key 'env.num_agnts'.*did you mean 'env.num_agents'"),
+    ("rewrd.find_reward=1", r"unknown config key 'rewrd'.*did you mean 'reward'"),
+    ("env.num_agents=0", r"'env.num_agents' has value 0.*integer in \[1, 8\]"),
+    ("env.num_agents=two", r"'env.num_agents'.*value 'two' of type str; expected int"),
+    ("env.view_radius=0", r"'env.view_radius' has value 0"),
+    ("env.view_radius=[4, 0]", r"'env.view_radius' has value \[4, 0\]"),
+    ("env.map_size=512", r"'env.map_size' has value 512.*\[4, 256\]"),
+    ("env.max_steps=0", r"'env.max_steps' has value 0"),
+    ("env.beta_spawn=1.5", r"'env.beta_spawn' has value 1.5.*probability in \[0, 1\]"),
+    ("env.beta_spawn=-0.1", r"'env.beta_spawn' has value -0.1.*probability"),
+    ("env.collision=bounce", r"'env.collision' has value 'bounce'.*one of forbid, reset"),
+    ("env.shared_map=false", r"'env.shared_map'.*not implemented"),
+    ("device=tpu", r"'device' has value 'tpu'.*auto, cpu, cuda"),
+    ("env=3", r"'env'.*must be a mapping"),
+    ("env.num_agents", r"must look like dotted.key=value"),
+])
+def test_bad_overrides_name_key_and_value(override, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(None, [override])
+
+
+def test_bad_files_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("env: [1, 2\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml is not valid YAML"):
+        load_config(bad)
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(yaml.safe_dump({"env": {"scenaro": "beta"}}))
+    with pytest.raises(ConfigError, match=r"unknown config key 'env.scenaro' in .*typo.yaml.*'env.scenario'"):
+        load_config(typo)
+    listing = tmp_path / "list.yaml"
+    listing.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="must hold a mapping"):
+        load_config(listing)
