@@ -98,6 +98,7 @@ class SearchEnv:
         self.map_start = torch.from_numpy(start).to(dev)                 # (M, 2) int32, -1 = none
         self.free_count = torch.from_numpy(free).to(dev)                 # (M,) int32
         self.radius_choices = torch.tensor(radii, **i32)                 # (C,) int32
+        self.disc = torch.from_numpy(visibility.disc_table(self.max_radius)).to(dev)  # (P, 4 + 2R) int32
 
         ring = max(3, cfg.reward.repeat_window, history_len or 0)
         self.known = torch.full((E, S, S), -1, dtype=torch.int8, device=dev)   # -1 unknown, 0 free, 1 wall
@@ -112,6 +113,7 @@ class SearchEnv:
         self.history = torch.zeros((E, N, ring, 2), **i32)              # position at step t in slot t % ring
         self.target_pos = torch.full((E, K, 2), -1, **i32)              # (-1, -1) = inactive
         self.view_r = torch.zeros((E, N), **i32)
+        self.sight = torch.zeros((E, N, len(self.disc)), dtype=torch.uint8, device=dev)  # disc offsets seen
         # per-step terms
         self.collided = torch.zeros((E, N), dtype=torch.uint8, device=dev)
         self.repeating = torch.zeros((E, N), dtype=torch.uint8, device=dev)
@@ -192,14 +194,17 @@ class SearchEnv:
         self._ep_steps.copy_(self.step_count)
         self._ep_found.copy_(self.found)
         self._ep_index.copy_(self.episode)
-        if self.final_obs is not None:
-            observation.build_observation(self.known, self.last_seen, self.step_count, self.agent_pos, self.history,
-                                          self.final_obs, self.done, cfg.stale_steps, False)
-        # auto-reset: finished environments take the next unused episode indices, in index order
-        rank = torch.cumsum(self.done, 0, dtype=torch.int64) - 1
-        self.episode.copy_(torch.where(done, self.next_episode + rank, self.episode.to(torch.int64)))
-        self.next_episode += rank[-1] + 1
-        self._start(self.done)
+        # one flag read (free on the CPU, one sync on CUDA) skips the reset launches in most steps
+        if bool(self.done.any()):
+            if self.final_obs is not None:
+                observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
+                                              self.agent_pos, self.history, self.final_obs.view(-1), self.done,
+                                              cfg.stale_steps, self.map_size, self.map_size, False)
+            # auto-reset: finished environments take the next unused episode indices, in index order
+            rank = torch.cumsum(self.done, 0, dtype=torch.int64) - 1
+            self.episode.copy_(torch.where(done, self.next_episode + rank, self.episode.to(torch.int64)))
+            self.next_episode += rank[-1] + 1
+            self._start(self.done)
         self._build_obs()
         info = StepInfo(self._ep_steps, self._ep_found, success, truncated, collided, self.final_obs, self._ep_index)
         return self.obs, self.reward, done, info
@@ -251,11 +256,12 @@ class SearchEnv:
 
     def _view(self, mask: torch.Tensor) -> None:
         visibility.view_terms(self.maps, self.known, self.last_seen, self.episode, self.step_count, self.agent_pos,
-                              self.radius_choices, self.view_r, self.new_cells, self.freshness, mask, self.seed,
-                              self.cfg.env.stale_steps, self.max_radius)
+                              self.radius_choices, self.disc, self.view_r, self.sight, self.new_cells,
+                              self.freshness, mask, self.seed, self.cfg.env.stale_steps)
         timestamps.refresh_known(self.maps, self.known, self.last_seen, self.episode, self.step_count,
-                                 self.agent_pos, self.view_r, self.known_free, mask, self.max_radius)
+                                 self.agent_pos, self.disc, self.sight, self.known_free, mask)
 
     def _build_obs(self) -> None:
-        observation.build_observation(self.known, self.last_seen, self.step_count, self.agent_pos, self.history,
-                                      self.obs, self.all_envs, self.cfg.env.stale_steps, True)
+        observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
+                                      self.agent_pos, self.history, self.obs.view(-1), self.all_envs,
+                                      self.cfg.env.stale_steps, self.map_size, self.map_size, True)

@@ -2,24 +2,23 @@
 import taichi as ti
 
 from .common import I8_3, I32_1, I32_2, I32_3, U8_1, U8_3, UNKNOWN, map_of
-from .visibility import visible
+from .visibility import D_COL, D_ROW
 
 
 @ti.kernel
 def refresh_known(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, step: I32_1, agent_pos: I32_3,
-                  view_r: I32_2, known_free: I32_1, mask: U8_1, max_radius: ti.i32):
-    """Every cell an agent sees this step becomes known (free or wall) and gets last_seen = now."""
+                  disc: I32_2, sight: U8_3, known_free: I32_1, mask: U8_1):
+    """Every cell an agent sees this step (`sight`, from the visibility kernel) becomes known
+    (free or wall) and gets last_seen = now."""
     for e in range(agent_pos.shape[0]):
         if mask[e]:
             m = map_of(episode[e], maps.shape[0])
             now = step[e]
             for a in range(agent_pos.shape[1]):
-                ar = agent_pos[e, a, 0]
-                ac = agent_pos[e, a, 1]
-                for dr, dc in ti.ndrange((-max_radius, max_radius + 1), (-max_radius, max_radius + 1)):
-                    cr = ar + dr
-                    cc = ac + dc
-                    if visible(maps, m, ar, ac, cr, cc, view_r[e, a]):
+                for p in range(disc.shape[0]):
+                    if sight[e, a, p]:
+                        cr = agent_pos[e, a, 0] + disc[p, D_ROW]
+                        cc = agent_pos[e, a, 1] + disc[p, D_COL]
                         if known[e, cr, cc] == UNKNOWN and maps[m, cr, cc] == 0:
                             known_free[e] += 1
                         known[e, cr, cc] = ti.cast(maps[m, cr, cc], ti.i8)

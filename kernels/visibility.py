@@ -3,10 +3,34 @@
 A cell c is visible from a at radius r when |c - a| <= r and every cell strictly
 between them on the rounded line a + round(k * d / L), k = 1..L-1, is free.
 """
+import numpy as np
 import taichi as ti
 
 from .common import (F32_2, I8_3, I32_1, I32_2, I32_3, STREAM_VIEW_RADIUS, U8_1, U8_3, UNKNOWN, below,
                      draw_u32, is_wall, map_of)
+
+# columns of a disc table row: offset, squared distance, number of cells between, then those cells
+D_ROW, D_COL, D_DIST2, D_COUNT, D_CELLS = 0, 1, 2, 3, 4
+
+
+def disc_table(max_radius: int) -> np.ndarray:
+    """Every offset within `max_radius`, nearest first, with the cells strictly between it and the
+    centre on its rounded line (halves away from zero, as `round_ratio`): (P, 4 + 2 * (max_radius - 1))
+    int32. Computing the lines once lets the view kernels check a cell with table reads only."""
+    rows = []
+    width = D_CELLS + 2 * max(max_radius - 1, 0)
+    for dr in range(-max_radius, max_radius + 1):
+        for dc in range(-max_radius, max_radius + 1):
+            if dr * dr + dc * dc > max_radius * max_radius:
+                continue
+            span = max(abs(dr), abs(dc))
+            row = [dr, dc, dr * dr + dc * dc, max(span - 1, 0)]
+            for k in range(1, span):
+                row += [int(np.sign(k * dr)) * ((2 * abs(k * dr) + span) // (2 * span)),
+                        int(np.sign(k * dc)) * ((2 * abs(k * dc) + span) // (2 * span))]
+            rows.append(row + [0] * (width - len(row)))
+    rows.sort(key=lambda r: (r[D_DIST2], r[D_ROW], r[D_COL]))
+    return np.array(rows, dtype=np.int32).reshape(-1, width)
 
 
 @ti.func
@@ -47,32 +71,50 @@ def draw_radius(radius_choices: ti.template(), seed: ti.u32, episode: ti.i32, st
     return radius_choices[below(h, radius_choices.shape[0])]
 
 
+@ti.func
+def disc_visible(maps: ti.template(), m: ti.i32, disc: ti.template(), p: ti.i32, ar: ti.i32, ac: ti.i32,
+                 radius: ti.i32) -> ti.i32:
+    """1 when the cell at disc offset p from (ar, ac) is inside the grid, within `radius` and in sight."""
+    cr = ar + disc[p, D_ROW]
+    cc = ac + disc[p, D_COL]
+    seen = 0
+    if disc[p, D_DIST2] <= radius * radius and 0 <= cr < maps.shape[1] and 0 <= cc < maps.shape[2]:
+        seen = 1
+        for k in range(disc[p, D_COUNT]):
+            if maps[m, ar + disc[p, D_CELLS + 2 * k], ac + disc[p, D_CELLS + 2 * k + 1]] != 0:
+                seen = 0
+    return seen
+
+
 @ti.kernel
 def view_terms(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, step: I32_1, agent_pos: I32_3,
-               radius_choices: I32_1, view_r: I32_2, new_cells: I32_2, freshness: F32_2, mask: U8_1,
-               seed: ti.u32, stale_steps: ti.i32, max_radius: ti.i32):
-    """Draw each agent's radius for this step, then count, against the map as it was before this
-    step's refresh, the free cells it reveals (m_ex) and the sum of (1 - tau / 0.3) over the free
-    cells it sees (r_s), with tau as the observation the agent acted on showed it (now - 1)."""
-    for e in range(agent_pos.shape[0]):
+               radius_choices: I32_1, disc: I32_2, view_r: I32_2, sight: U8_3, new_cells: I32_2, freshness: F32_2,
+               mask: U8_1, seed: ti.u32, stale_steps: ti.i32):
+    """Draw each agent's radius for this step and record which disc offsets it sees in `sight`
+    (E, N, P); then count, against the map as it was before this step's refresh, the free cells it
+    reveals (m_ex) and the sum of (1 - tau / 0.3) over the free cells it sees (r_s), with tau as the
+    observation the agent acted on showed it (now - 1)."""
+    inv_stale = 1.0 / stale_steps
+    for e, a in view_r:
         if mask[e]:
             m = map_of(episode[e], maps.shape[0])
             shown_at = step[e] - 1
-            for a in range(agent_pos.shape[1]):
-                radius = draw_radius(radius_choices, seed, episode[e], step[e], a)
-                view_r[e, a] = radius
-                ar = agent_pos[e, a, 0]
-                ac = agent_pos[e, a, 1]
-                revealed = 0
-                fresh = 0.0
-                for dr, dc in ti.ndrange((-max_radius, max_radius + 1), (-max_radius, max_radius + 1)):
-                    cr = ar + dr
-                    cc = ac + dc
-                    if visible(maps, m, ar, ac, cr, cc, radius) and maps[m, cr, cc] == 0:
-                        if known[e, cr, cc] == UNKNOWN:
-                            revealed += 1  # unknown counts as tau = 0.3: adds nothing to fresh
-                        else:
-                            age = ti.cast(shown_at - last_seen[e, cr, cc], ti.f32)
-                            fresh += 1.0 - ti.min(1.0, age / stale_steps)
-                new_cells[e, a] = revealed
-                freshness[e, a] = fresh
+            radius = draw_radius(radius_choices, seed, episode[e], step[e], a)
+            view_r[e, a] = radius
+            ar = agent_pos[e, a, 0]
+            ac = agent_pos[e, a, 1]
+            revealed = 0
+            fresh = 0.0
+            for p in range(disc.shape[0]):
+                seen = disc_visible(maps, m, disc, p, ar, ac, radius)
+                sight[e, a, p] = ti.cast(seen, ti.u8)
+                cr = ar + disc[p, D_ROW]
+                cc = ac + disc[p, D_COL]
+                if seen and maps[m, cr, cc] == 0:
+                    if known[e, cr, cc] == UNKNOWN:
+                        revealed += 1  # unknown counts as tau = 0.3: adds nothing to fresh
+                    else:
+                        age = ti.cast(shown_at - last_seen[e, cr, cc], ti.f32)
+                        fresh += 1.0 - ti.min(1.0, age * inv_stale)
+            new_cells[e, a] = revealed
+            freshness[e, a] = fresh
