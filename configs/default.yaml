@@ -54,6 +54,18 @@ algo:
   sequential: true        # true: agents update one after another with the eq. 10 factor | false: all at once, factor 1
   fixed_order: false      # false: a fresh random agent order for the sequential update every iteration (HAPPO)
   rollout_steps: 32       # environment steps per environment collected per iteration
+  value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
+  team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
+  # masac only (discrete multi-agent soft actor-critic)
+  buffer_size: 10000      # replay capacity in environment steps (each holds N agents' transitions), kept on the simulator's device
+  replay_half: true       # store replayed observations as float16 (halves memory; tau loses ~1e-4) | false: float32
+  batch_size: 256         # transitions per gradient step
+  updates_per_iteration: 16  # gradient steps after each rollout of rollout_steps x num_envs environment steps
+  learning_starts: 2000   # environment steps collected before the first gradient step
+  tau: 0.005              # Polyak averaging weight of the target critics
+  alpha_lr: 3.0e-4        # Adam learning rate of each agent's entropy temperature
+  init_alpha: 0.2         # initial entropy temperature
+  target_entropy_ratio: 0.5  # target entropy = ratio * log(4) nats per agent
 
 network:
   conv_channels: [8, 32, 32]  # output channels of the 3x3 (stride 1), 2x2 (stride 2) and 5x5 (stride 5) convolutions (Fig. 4)
@@ -76,9 +88,38 @@ train:
   seed: 1                 # seed of the training run (environments, network initialisation, sampling)
   log_every: 1            # iterations between rows of metrics.csv
   checkpoint_every: 50    # iterations between checkpoints in the run folder
+  torch_threads: 0        # torch intra-op threads (0 = torch's default)
+  progress: true          # tqdm progress bar on stderr
+  plot_every: 50          # iterations between redraws of the learning-curve PNG (also at every checkpoint and the end)
+  fallback_maps: "generated:1024:0"  # trained on instead (with a notice) when maps.source names a file that is absent; "" = error
 
 robot:
   profile: turtlebot3_burger  # robot-level check: a profile name in configs/robots/ (turtlebot3_burger, turtlebot3_waffle_pi) or a path to a profile YAML
   cell_size_m: 0.25       # side of one grid cell in metres (a 60x60 map is 15 m x 15 m)
   step_period_s: 3.5      # seconds per env step: 3.5 s is the shortest half second that fits the slowest step (180 deg turn + one 0.25 m cell) of both profiles (Burger 3.23 s, Waffle Pi 3.37 s)
   control_dt_s: 0.01      # control period of the base controller in the Euler replay (100 Hz; the slowest step must fit 4096 periods)
+
+eval:                     # evaluate.py (SPEC 5, 8); the evaluation always runs env.collision: forbid
+  maps: "../shared/maps/dungeon_train.npz:5413:5663"  # any load_maps source; relative paths are taken from the repo root
+  fallback_maps: "generated:250:1"  # used (with a notice) when eval.maps names a file that is absent; "" = error instead
+  episodes: 250           # episode i runs on map i of the set (must not exceed the set unless cycle_maps)
+  cycle_maps: false       # true: more episodes than maps cycle through the set (episode i on map i mod M)
+  scenarios: [alpha, beta]  # env.scenario values to evaluate, each a table
+  agents: [2]             # team sizes to evaluate (a list such as [2, 3, 4, 5] also plots SR/ASC against it)
+  max_steps: 250          # env.max_steps of every evaluated episode
+  seed: 0                 # seed of the evaluated episodes (episode i's randomness comes from (seed, i))
+  num_envs: 250           # environments simulated at once (results do not depend on it)
+
+hybrid:                   # the hybrid decision mechanism (SPEC 4), around learned policies by default
+  repeat_count: 3         # an agent whose cell occurs this many times ...
+  window: 10              # ... among its last this-many positions hands over to the rescue algorithm
+
+planner:                  # the classical planners of hmasar_ti/policies.py
+  rescue_replan: others   # rescue: others = re-plan when another agent's view makes the goal known / refreshes it (SPEC 4) | any = any view, the agent's own too
+  gain_radius: 4          # coordinated: Chebyshev radius of the window whose value is a goal's information gain
+  stale_weight: 0.0       # coordinated: value of a fully stale known free cell relative to an unknown frontier-side cell while frontiers remain (0 = frontiers first; 1 once no frontier is left)
+  distance_cost: 1.0      # coordinated: utility lost per step of path length, in unknown-cell units
+  stale_distance_cost: 1.0  # coordinated: the same once no frontier is left (re-search of stale cells)
+  hysteresis: 10.0        # coordinated: utility bonus of an agent's previous goal (against dithering), in unknown-cell units
+  rank_cost: 20.0         # coordinated: utility lost per teammate that is nearer (by path) to the goal (MinPos-style split), in unknown-cell units
+  avoid_agents: true      # coordinated: plan around cells that teammates stand on

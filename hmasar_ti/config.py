@@ -168,6 +168,41 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "train.seed": _int_range(0, 2**32 - 1),
     "train.log_every": _int_range(1),
     "train.checkpoint_every": _int_range(1),
+    "algo.buffer_size": _int_range(1),
+    "algo.batch_size": _int_range(1),
+    "algo.updates_per_iteration": _int_range(0),
+    "algo.learning_starts": _int_range(0),
+    "algo.tau": _float_range(0.0, 1.0, open_lo=True),
+    "algo.alpha_lr": _float_range(0.0, 1.0),
+    "algo.init_alpha": _float_range(0.0, open_lo=True),
+    "algo.target_entropy_ratio": _float_range(0.0, 1.0),
+    "train.torch_threads": _int_range(0, 1024),
+    "train.plot_every": _int_range(1),
+    "eval.maps": _string,
+    "eval.fallback_maps": lambda v: None if isinstance(v, str) else "a map source string ('' = no fall-back)",
+    "eval.episodes": _int_range(1, 10_000_000),
+    "eval.scenarios": lambda v: None if (
+        (v if isinstance(v, list) else [v]) and all(x in ("alpha", "beta") for x in (v if isinstance(v, list) else [v]))
+        and len(set(v if isinstance(v, list) else [v])) == len(v if isinstance(v, list) else [v])) else (
+        "alpha, beta or a list of distinct ones such as [alpha, beta]"),
+    "eval.agents": lambda v: None if (
+        (v if isinstance(v, list) else [v])
+        and all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= MAX_AGENTS
+                for x in (v if isinstance(v, list) else [v]))
+        and len(set(v if isinstance(v, list) else [v])) == len(v if isinstance(v, list) else [v])) else (
+        f"an agent count in [1, {MAX_AGENTS}] or a list of distinct ones such as [2, 3, 4, 5]"),
+    "eval.max_steps": _int_range(1, 1_000_000),
+    "eval.seed": _int_range(0, 2**32 - 1),
+    "eval.num_envs": _int_range(1, 1_000_000),
+    "hybrid.repeat_count": _int_range(1, 64),
+    "hybrid.window": _int_range(1, 64),
+    "planner.rescue_replan": _choice("others", "any"),
+    "planner.gain_radius": _int_range(0, MAX_VIEW_RADIUS),
+    "planner.stale_weight": _float_range(0.0, 1000.0),
+    "planner.distance_cost": _float_range(0.0, 1000.0),
+    "planner.hysteresis": _float_range(0.0, 1000.0),
+    "planner.stale_distance_cost": _float_range(0.0, 1000.0),
+    "planner.rank_cost": _float_range(0.0, 1000.0),
 }
 
 

@@ -290,10 +290,18 @@ class RobotTracker:
     the current episode's per-agent tallies (A_*) then their lifetime totals; team (E, 2 * NUM_TEAM)
     float64, the same per environment (T_*: steps, steps where every agent fits, team time, slowest
     step, episodes).
+
+    With `num_episodes` = P > 0 it also keeps per-episode-index results: ep_acc (P, N, NUM_ACC) and
+    ep_team (P, NUM_TEAM) float64 hold, in row i, the tallies of episode i once it has finished
+    (`update(..., done, episode)` with episode = the index of the episode each environment ran;
+    ep_team[i, T_EPISODES] = 1 marks a finished row). Episodes with an index outside 0..P-1 only go
+    into the lifetime totals. `episode_summary()` reads those rows; they do not depend on how the
+    episodes were spread over environments.
     """
 
     def __init__(self, profile: RobotProfile, num_envs: int, num_agents: int,
-                 device: str | torch.device = "cpu", initial_heading: int | str = "north", replay: bool = True):
+                 device: str | torch.device = "cpu", initial_heading: int | str = "north", replay: bool = True,
+                 num_episodes: int = 0):
         from kernels import unicycle as U  # Taichi must be initialised first (runtime.init_taichi)
 
         self._U = U
@@ -308,6 +316,10 @@ class RobotTracker:
         self.acc = torch.zeros((E, N, 2 * U.NUM_ACC), dtype=torch.float64, device=self.device)
         self.team = torch.zeros((E, 2 * U.NUM_TEAM), dtype=torch.float64, device=self.device)
         self._no_done = torch.zeros(E, dtype=torch.uint8, device=self.device)
+        self.num_episodes = P = max(0, int(num_episodes))
+        self.ep_acc = torch.zeros((max(P, 1), N, U.NUM_ACC), dtype=torch.float64, device=self.device)
+        self.ep_team = torch.zeros((max(P, 1), U.NUM_TEAM), dtype=torch.float64, device=self.device)
+        self._no_episode = torch.full((E,), -1, dtype=torch.int32, device=self.device)
 
     @classmethod
     def from_config(cls, cfg: Mapping, num_envs: int, device: str | torch.device = "cpu", **kw) -> "RobotTracker":
@@ -318,13 +330,18 @@ class RobotTracker:
         self.out.zero_()
         self.acc.zero_()
         self.team.zero_()
+        self.ep_acc.zero_()
+        self.ep_team.zero_()
 
-    def update(self, prev_pos: torch.Tensor, new_pos: torch.Tensor, done: torch.Tensor | None = None) -> torch.Tensor:
+    def update(self, prev_pos: torch.Tensor, new_pos: torch.Tensor, done: torch.Tensor | None = None,
+               episode: torch.Tensor | None = None) -> torch.Tensor:
         """Fold one env step into the accumulators; returns `out` (E, N, NUM_OUT).
 
         prev_pos, new_pos: (E, N, 2) int32 (row, col) before and after the step's moves (before any
         auto-reset); done: (E,) bool/uint8, environments whose episode ended with this step (their
-        tallies move into the totals and their headings go back to the initial heading).
+        tallies move into the totals and their headings go back to the initial heading); episode:
+        (E,) int32, the index of the episode each environment ran in this step (the finished one
+        where done), for the per-episode rows (see the class doc; None: none recorded).
         """
         E, N = self.num_envs, self.num_agents
         if tuple(prev_pos.shape) != (E, N, 2) or tuple(new_pos.shape) != (E, N, 2):
@@ -336,9 +353,29 @@ class RobotTracker:
             if tuple(done.shape) != (E,):
                 raise ValueError(f"done must be ({E},); got {tuple(done.shape)}")
             done_u8 = done.contiguous().view(torch.uint8) if done.dtype == torch.bool else done.to(torch.uint8)
+        if episode is None or self.num_episodes == 0:
+            ep = self._no_episode
+        else:
+            if tuple(episode.shape) != (E,):
+                raise ValueError(f"episode must be ({E},); got {tuple(episode.shape)}")
+            ep = self._U._i32(episode)
         self._U.unicycle_track_kernel(self._U._i32(prev_pos), self._U._i32(new_pos), self.heading, done_u8,
-                                      self.limits, self.out, self.acc, self.team, self.initial_heading)
+                                      self.limits, self.out, self.acc, self.team, ep, self.ep_acc, self.ep_team,
+                                      self.initial_heading)
         return self.out
+
+    def episode_summary(self, count: int | None = None) -> dict:
+        """Per-policy numbers over the recorded episodes 0..count-1 (default: all P), as `episode_rows`
+        and `summarize_episodes` give them; raises RobotError when one of them has not finished."""
+        count = self.num_episodes if count is None else int(count)
+        if not 0 < count <= self.num_episodes:
+            raise RobotError(f"episode_summary: count {count} is not in 1..{self.num_episodes} (the recorded episodes)")
+        acc = self.ep_acc[:count].detach().cpu().numpy()
+        team = self.ep_team[:count].detach().cpu().numpy()
+        missing = np.flatnonzero(team[:, self._U.T_EPISODES] == 0)
+        if len(missing):
+            raise RobotError(f"episode_summary: episodes {missing[:5].tolist()} have not finished")
+        return summarize_episodes(acc, team, self.profile)
 
     def summary(self) -> dict:
         """Per-policy numbers over completed episodes (or the running ones when none has ended yet)."""
@@ -388,6 +425,60 @@ class RobotTracker:
             "max_heading_err_rad": float(maxes[U.A_MAX_HEAD_ERR]),
             "jumps": int(sums[U.A_JUMPS]),
         }
+
+
+# per-episode layouts of kernels.unicycle (A_* agent channels, T_* team channels), for summarize_episodes
+_A = dict(steps=0, feasible=1, moves=2, feasible_moves=3, duration=4, turns=5, uturns=6, jumps=7, pos_err=8,
+          head_err=9, wheel=10)
+_T = dict(steps=0, feasible=1, time=2, max_step=3, episodes=4)
+
+
+def summarize_episodes(ep_acc: np.ndarray, ep_team: np.ndarray, profile: RobotProfile) -> dict:
+    """Per-policy robot numbers from per-episode rows: ep_acc (P, N, NUM_ACC), ep_team (P, NUM_TEAM).
+
+    Keys: feasible_share (feasible agent steps / agent steps, stays included: a stay always fits),
+    feasible_share_moves (the same over one-cell moves), team_feasible_share (env steps in which every
+    agent's step fits), mission_time_s (mean over episodes of the sum over env steps of the slowest
+    agent's minimal step duration: the team waits for its slowest robot), mission_time_period_s (mean
+    steps * step period), turns (mean turns per episode, all agents; a 180 degree turn counts once),
+    u_turns, moves (mean one-cell moves per episode, all agents), max_pose_error_m and
+    max_heading_error_rad (largest end-pose errors of the Euler replay), max_wheel_mps, slowest_step_s,
+    and the per-episode lists episode_mission_time_s and episode_turns.
+    """
+    acc = np.asarray(ep_acc, dtype=np.float64)
+    team = np.asarray(ep_team, dtype=np.float64)
+    count = len(team)
+    p = profile
+    if count == 0:
+        raise RobotError("summarize_episodes: no episode")
+    agent_sum = acc.sum(axis=1)                       # (P, NUM_ACC) over agents
+    steps = float(agent_sum[:, _A["steps"]].sum())
+    moves = float(agent_sum[:, _A["moves"]].sum())
+    team_steps = float(team[:, _T["steps"]].sum())
+
+    def share(num: float, den: float) -> float | None:
+        return float(num / den) if den > 0 else None
+
+    return {
+        "robot": p.name,
+        "step_period_s": p.step_period_s,
+        "cell_size_m": p.cell_size_m,
+        "feasible_share": share(float(agent_sum[:, _A["feasible"]].sum()), steps),
+        "feasible_share_moves": share(float(agent_sum[:, _A["feasible_moves"]].sum()), moves),
+        "team_feasible_share": share(float(team[:, _T["feasible"]].sum()), team_steps),
+        "mission_time_s": float(team[:, _T["time"]].mean()),
+        "mission_time_period_s": float(team[:, _T["steps"]].mean() * p.step_period_s),
+        "turns": float(agent_sum[:, _A["turns"]].mean()),
+        "u_turns": float(agent_sum[:, _A["uturns"]].mean()),
+        "moves": float(agent_sum[:, _A["moves"]].mean()),
+        "max_pose_error_m": float(acc[..., _A["pos_err"]].max()),
+        "max_heading_error_rad": float(acc[..., _A["head_err"]].max()),
+        "max_wheel_mps": float(acc[..., _A["wheel"]].max()),
+        "slowest_step_s": float(team[:, _T["max_step"]].max()),
+        "jumps": int(agent_sum[:, _A["jumps"]].sum()),
+        "episode_mission_time_s": [round(float(x), 6) for x in team[:, _T["time"]]],
+        "episode_turns": [int(x) for x in agent_sum[:, _A["turns"]]],
+    }
 
 
 # ---------------------------------------------------------------- export
@@ -477,4 +568,4 @@ def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_hea
 
 
 __all__ = ["RobotError", "RobotProfile", "RobotTracker", "load_robot", "robot_from_config", "available_robots",
-           "trajectory_rows", "cell_centre", "heading_code", "TRAJECTORY_COLUMNS", "ROBOTS_DIR"]
+           "summarize_episodes", "trajectory_rows", "cell_centre", "heading_code", "TRAJECTORY_COLUMNS", "ROBOTS_DIR"]

@@ -17,6 +17,7 @@ I32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
 I32_4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
 F32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 F32_4 = ti.types.ndarray(dtype=ti.f32, ndim=4)
+F32_3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
 
 # Random streams: one per kind of draw, so that adding a draw of one kind never shifts another.
 STREAM_START_CENTRE = 1
@@ -26,6 +27,8 @@ STREAM_TARGET_WALK = 4
 STREAM_VIEW_RADIUS = 5
 STREAM_BETA_SPAWN = 6
 STREAM_STEP_LIMIT = 7
+STREAM_POLICY_ACTION = 8   # planners' uniformly random actions (kernels/sampling.py)
+STREAM_POLICY_SAMPLE = 9   # categorical sampling of learned policies' actions (kernels/sampling.py)
 
 UNKNOWN = -1
 FREE = 0

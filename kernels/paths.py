@@ -2,10 +2,18 @@
 
 The BFS keeps its distance field and queue in caller-provided scratch rows of H*W cells,
 so per-thread memory is bounded on every backend.
+
+For the planners (SPEC 4): `bfs_search` (BFS that also finds the nearest frontier cell, optionally
+stopping there, optionally not entering teammates' cells), `first_step` (the first action of a
+shortest path, walked back from the goal through the distance field) and the kernel `plan_paths`,
+one BFS per (environment, agent) in one launch: the distance field, the nearest frontier cell, the
+nearest cell of largest tau and the first action towards the goal. BFS and A* with the Manhattan
+heuristic give the same lengths; BFS is used because the planners need the whole field anyway.
 """
 import taichi as ti
 
-from .common import FREE, I8_3, I32_1, I32_2, I32_3, I32_4, U8_2
+from .common import FREE, I8_3, I32_1, I32_2, I32_3, I32_4, U8_1, U8_2
+from .sampling import random_action
 
 NEIGHBOURS = ((-1, 0), (1, 0), (0, -1), (0, 1))  # the action order: up, down, left, right
 
@@ -81,3 +89,149 @@ def repeat_terms(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, h
             closer = (0 <= p_after < p_before) if toward else (p_before < p_after)
             term = 1 if closer else -1
         repeat_term[e, a] = term
+
+
+# ---------------------------------------------------------------- planners' shortest paths
+NO_CELL = -1
+BLOCKED = -2        # dist value of a cell that another agent occupies (not entered by `bfs_search`)
+
+FALLBACK_RANDOM = 0   # plan_paths: no frontier left -> a uniformly random action
+FALLBACK_STALEST = 1  # plan_paths: no frontier left -> walk to the nearest cell of largest tau
+
+
+@ti.func
+def is_frontier(known: ti.template(), e: ti.i32, cell: ti.i32) -> ti.i32:
+    """1 when `cell` (row * W + col) is known free with an unknown 4-neighbour (outside the grid is wall)."""
+    width = known.shape[2]
+    height = known.shape[1]
+    r = cell // width
+    c = cell % width
+    out = 0
+    if known[e, r, c] == FREE:
+        for n in ti.static(range(4)):
+            nr = r + NEIGHBOURS[n][0]
+            nc = c + NEIGHBOURS[n][1]
+            if 0 <= nr < height and 0 <= nc < width:
+                if known[e, nr, nc] < 0:
+                    out = 1
+    return out
+
+
+@ti.func
+def bfs_search(known: ti.template(), e: ti.i32, dist: ti.template(), queue: ti.template(), s0: ti.i32, s1: ti.i32,
+               src: ti.i32, stop_at: ti.i32, stop_at_frontier: ti.i32, agent_pos: ti.template(),
+               avoid_agents: ti.i32) -> ti.math.ivec2:
+    """BFS like `bfs` that also finds the nearest frontier cell other than `src`.
+
+    Distances from `src` over known free cells into dist[s0, s1, :] (-1 unreached), visit order
+    into queue[s0, s1, :]. With `avoid_agents`, the cells of environment e's agents other than
+    agent s1 are not entered (dist BLOCKED). Stops once `stop_at` is dequeued, or, with
+    `stop_at_frontier`, once the first frontier cell is dequeued. Returns (cells reached, the
+    first frontier cell dequeued or NO_CELL); BFS order makes that frontier a nearest one, ties
+    going to the earlier cell in the visit order (neighbours expanded up, down, left, right)."""
+    width = known.shape[2]
+    height = known.shape[1]
+    for i in range(height * width):
+        dist[s0, s1, i] = -1
+    if avoid_agents:
+        for b in range(agent_pos.shape[1]):
+            if b != s1:
+                dist[s0, s1, agent_pos[e, b, 0] * width + agent_pos[e, b, 1]] = BLOCKED
+    dist[s0, s1, src] = 0
+    queue[s0, s1, 0] = src
+    head = 0
+    tail = 1
+    frontier = NO_CELL
+    while head < tail:
+        cur = queue[s0, s1, head]
+        head += 1
+        if frontier < 0 and cur != src and is_frontier(known, e, cur):
+            frontier = cur
+            if stop_at_frontier:
+                break
+        if cur == stop_at:
+            break
+        r = cur // width
+        c = cur % width
+        for n in ti.static(range(4)):
+            nr = r + NEIGHBOURS[n][0]
+            nc = c + NEIGHBOURS[n][1]
+            if 0 <= nr < height and 0 <= nc < width:
+                nxt = nr * width + nc
+                if known[e, nr, nc] == FREE and dist[s0, s1, nxt] == -1:
+                    dist[s0, s1, nxt] = dist[s0, s1, cur] + 1
+                    queue[s0, s1, tail] = nxt
+                    tail += 1
+    return ti.math.ivec2(tail, frontier)
+
+
+@ti.func
+def first_step(dist: ti.template(), s0: ti.i32, s1: ti.i32, width: ti.i32, height: ti.i32, src: ti.i32,
+               goal: ti.i32) -> ti.i32:
+    """The first action (0 up, 1 down, 2 left, 3 right) of a shortest path from `src` to `goal` in
+    the BFS field dist[s0, s1, :] rooted at src; -1 when goal is src or was not reached.
+
+    Walks back from the goal, each time to the first neighbour (up, down, left, right) one step
+    nearer, until the cell next to src; every cell on the way lies on a shortest path."""
+    action = -1
+    d = -1
+    if goal >= 0:
+        d = dist[s0, s1, goal]
+    if d >= 1:
+        cur = goal
+        while d > 1:
+            r = cur // width
+            c = cur % width
+            nxt = -1
+            for n in ti.static(range(4)):
+                nr = r + NEIGHBOURS[n][0]
+                nc = c + NEIGHBOURS[n][1]
+                if nxt < 0 and 0 <= nr < height and 0 <= nc < width:
+                    if dist[s0, s1, nr * width + nc] == d - 1:
+                        nxt = nr * width + nc
+            cur = nxt
+            d -= 1
+        dr = cur // width - src // width
+        dc = cur % width - src % width
+        if dr == -1:
+            action = 0
+        elif dr == 1:
+            action = 1
+        elif dc == -1:
+            action = 2
+        else:
+            action = 3
+    return action
+
+
+@ti.kernel
+def plan_paths(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1,
+               dist: I32_3, queue: I32_3, frontier: I32_2, stalest: I32_2, actions: I32_2, seed: ti.u32,
+               stale_steps: ti.i32, fallback: ti.i32, full: ti.i32):
+    """Shortest paths for every (environment, agent) of the active environments, one BFS each.
+
+    Writes frontier[e, a] (the nearest frontier cell, NO_CELL if none is reachable), stalest[e, a]
+    (the nearest reached cell of largest tau; computed with `full` or when no frontier is left,
+    else NO_CELL), the distance field from the agent into dist[e, a, :] (complete with `full`;
+    without it the BFS stops at the first frontier) and actions[e, a]: the first action of a
+    shortest path to the frontier goal; where none is left, per `fallback`, a uniformly random
+    action (FALLBACK_RANDOM) or the path to the stalest cell (FALLBACK_STALEST). A goal equal to
+    the agent's own cell also gives a random action. Cells are row * W + col."""
+    width = known.shape[2]
+    height = known.shape[1]
+    for e, a in frontier:
+        if active[e]:
+            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+            res = bfs_search(known, e, dist, queue, e, a, src, -1, 1 - full, agent_pos, 0)
+            goal = res[1]
+            frontier[e, a] = goal
+            stale = NO_CELL
+            if full or (goal < 0 and fallback == FALLBACK_STALEST):
+                stale = stalest_reached(last_seen, queue, e, e, a, res[0], step[e], stale_steps)
+            stalest[e, a] = stale
+            if goal < 0 and fallback == FALLBACK_STALEST:
+                goal = stale
+            act = first_step(dist, e, a, width, height, src, goal)
+            if act < 0:
+                act = random_action(seed, episode[e], step[e], a)
+            actions[e, a] = act

@@ -76,9 +76,12 @@ would need this).
 Kernels
 -------
 `unicycle_step_kernel(prev_pos, new_pos, heading, limits, out)` and, for `robot.RobotTracker`,
-`unicycle_track_kernel(prev_pos, new_pos, heading, done, limits, out, acc, team, initial_heading)`
-which also folds each step into per-episode accumulators and, for environments marked done, moves
-them into lifetime totals and resets the heading. Both run on the CPU and CUDA backends; scratch
+`unicycle_track_kernel(prev_pos, new_pos, heading, done, limits, out, acc, team, episode, ep_acc,
+ep_team, initial_heading)` which also folds each step into per-episode accumulators and, for
+environments marked done, copies the finished episode's tallies into row episode[e] of ep_acc
+(P, N, NUM_ACC) and ep_team (P, NUM_TEAM; T_EPISODES set to 1) when 0 <= episode[e] < P (the
+evaluator's per-episode-index results, independent of the batch size), moves them into lifetime
+totals and resets the heading. Both run on the CPU and CUDA backends; scratch
 per thread is a handful of scalars.
 """
 
@@ -302,8 +305,12 @@ def unicycle_track_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
                           out: ti.types.ndarray(dtype=ti.f32, ndim=3),
                           acc: ti.types.ndarray(dtype=ti.f64, ndim=3),
                           team: ti.types.ndarray(dtype=ti.f64, ndim=2),
+                          episode: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                          ep_acc: ti.types.ndarray(dtype=ti.f64, ndim=3),
+                          ep_team: ti.types.ndarray(dtype=ti.f64, ndim=2),
                           initial_heading: ti.i32):
     num_agents = heading.shape[1]
+    num_episodes = ep_acc.shape[0]
     for e in range(heading.shape[0]):
         step_max = 0.0
         all_ok = 1.0
@@ -336,6 +343,21 @@ def unicycle_track_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
             team[e, T_TIME] += step_max
             team[e, T_MAX_STEP] = ti.max(team[e, T_MAX_STEP], ti.cast(step_max, ti.f64))
         if done[e] != 0:
+            # the finished episode's tallies, keyed by its index, where that index is recorded
+            idx = episode[e]
+            keep = 0
+            if idx >= 0:
+                if idx < num_episodes:
+                    keep = 1
+            if keep == 1:
+                for n in range(num_agents):
+                    for ch in range(NUM_ACC):
+                        ep_acc[idx, n, ch] = acc[e, n, ch]
+                for ch in range(NUM_TEAM):
+                    if ch == T_EPISODES:
+                        ep_team[idx, ch] = 1.0
+                    else:
+                        ep_team[idx, ch] = team[e, ch]
             for n in range(num_agents):
                 for ch in range(NUM_ACC):
                     cur = acc[e, n, ch]

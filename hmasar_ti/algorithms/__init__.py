@@ -28,3 +28,7 @@ def get_algorithm(name: str) -> type:
         return ALGORITHMS[name]
     except KeyError:
         raise KeyError(f"unknown algorithm {name!r}; registered: {', '.join(sorted(ALGORITHMS)) or 'none'}") from None
+
+
+# the built-in algorithms register themselves on import (after `register` exists)
+from . import happo, mappo, masac  # noqa: E402,F401

@@ -1,0 +1,31 @@
+# HAPPO-NC baseline (§VI-B 2): HAPPO with collisions forbidden in training (blocked agents stay),
+# no curriculum.
+env:
+  collision: forbid
+  max_steps: 250
+algo:
+  name: happo_nc
+  share_actor: false
+  sequential: true
+  fixed_order: false
+  clip: 0.2
+  gamma: 0.99
+  gae_lambda: 0.95
+  huber_delta: 10.0
+  value_clip: 0.2
+  value_norm: true
+  entropy_coef: 0.01
+  max_grad_norm: 10.0
+  lr: 5.0e-4
+  critic_lr: 5.0e-4
+  adam_eps: 1.0e-5
+  ppo_epochs: 5
+  num_minibatches: 1
+  normalize_advantages: true
+  team_reward: false
+  rollout_steps: 32
+curriculum:
+  enabled: false
+train:
+  name: happo_nc
+  num_envs: 64

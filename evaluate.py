@@ -1,0 +1,107 @@
+"""Evaluate policies headless: `python evaluate.py --policy frontier,rescue,coordinated [key=value ...]`.
+
+Runs every scenario of eval.scenarios and team size of eval.agents for each policy on eval.episodes
+maps of eval.maps (episode i on map i), prints one table per (scenario, agents) laid out like the
+paper's Tables I and II (SR, ASC, VSC, AFT, VFT), and with --out writes the results as JSON; with
+several team sizes it also plots SR and ASC against the number of agents (Figs. 8 and 9). See
+hmasar_ti/evaluation.py for the loop and hmasar_ti/policies.py for the policies.
+
+--robot [NAME] (a profile of configs/robots/, default robot.profile) adds per policy a robot-level
+table: the share of feasible steps, the mission time in seconds (minimal step durations, and at the
+fixed robot.step_period_s), turns and the largest end-pose error of the replay (kernels/unicycle.py).
+--export DIR writes, for the first K episodes (--export-episodes K, else --render K, else 1), each
+agent's timed trajectory (t, x, y, theta, v, omega) as CSV and the true map as a ROS map_server
+.yaml + .pgm pair (hmasar_ti/export.py).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from hmasar_ti.config import CONFIG_DIR, ConfigError, load_config
+from hmasar_ti.env import EnvError
+from hmasar_ti.evaluation import EvaluationError, evaluate, format_tables, plot_agents, write_json
+from hmasar_ti.maps import MapError
+from hmasar_ti.policies import POLICIES, PolicyError
+from hmasar_ti.runtime import DeviceError
+
+
+def _errors() -> tuple:
+    errors = [ConfigError, EnvError, EvaluationError, MapError, PolicyError, DeviceError]
+    try:
+        from hmasar_ti.checkpoint import CheckpointError
+        errors.append(CheckpointError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", default=str(CONFIG_DIR / "eval.yaml"),
+                   help="YAML config (default configs/eval.yaml: the paper's protocol)")
+    p.add_argument("--policy", required=True,
+                   help=f"policy name(s), comma-separated: planners {', '.join(sorted(POLICIES))}, "
+                        f"or a learned one (hct, happo, ...) with --checkpoint")
+    p.add_argument("--checkpoint", help="checkpoint of the learned policies named in --policy")
+    p.add_argument("--hybrid", action=argparse.BooleanOptionalAction, default=None,
+                   help="wrap the policies in the hybrid decision mechanism (default: learned policies only)")
+    p.add_argument("--out", help="write the results to this JSON file")
+    p.add_argument("--render", type=int, default=0, metavar="K",
+                   help="save a GIF and a final-frame PNG of the first K episodes of every run")
+    p.add_argument("--render-dir", help="folder of the renders (default: <out stem>_renders or renders/)")
+    p.add_argument("--robot", nargs="?", const=True, default=None, metavar="NAME",
+                   help="robot-level feasibility with this profile (configs/robots/NAME.yaml or a YAML path; "
+                        "no NAME: robot.profile of the config); cell size and step period from robot.*")
+    p.add_argument("--export", metavar="DIR",
+                   help="write the timed trajectories (CSV) and ROS maps (.yaml + .pgm) of the first episodes")
+    p.add_argument("--export-episodes", type=int, metavar="K",
+                   help="episodes to export per run (default: --render K, else 1)")
+    p.add_argument("--export-timing", choices=("period", "minimal"), default="period",
+                   help="period: env step k starts at k * robot.step_period_s for every agent (default); "
+                        "minimal: each agent's steps back to back")
+    p.add_argument("--plot", help="path prefix of the SR/ASC-against-agents plots (default: the --out stem, "
+                                  "else eval); written with several eval.agents")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. eval.agents=[2,3,4,5]")
+    args = p.parse_args(argv)
+    if args.render < 0:
+        p.error(f"--render must be >= 0, got {args.render}")
+    if args.export_episodes is not None and args.export_episodes < 1:
+        p.error(f"--export-episodes must be >= 1, got {args.export_episodes}")
+    if args.export_episodes is not None and not args.export:
+        p.error("--export-episodes needs --export DIR")
+    t0 = time.perf_counter()
+    try:
+        cfg = load_config(args.config, args.overrides)
+        out = Path(args.out) if args.out else None
+        render_dir = args.render_dir or (out.with_name(out.stem + "_renders") if out else Path("renders"))
+        results = evaluate(cfg, args.policy.split(","), checkpoint=args.checkpoint, hybrid=args.hybrid,
+                           progress=not args.no_progress, render=args.render, render_dir=render_dir,
+                           notice=lambda msg: print(msg, file=sys.stderr), robot=args.robot,
+                           export_dir=args.export, export_episodes=args.export_episodes,
+                           export_timing=args.export_timing)
+    except _errors() as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    wall = time.perf_counter() - t0
+    print(format_tables(results, cfg))
+    print(f"\nwall time {wall:.1f} s (including start-up and kernel compilation)")
+    if out:
+        write_json(results, out, cfg, {"wall_s": round(wall, 2), "argv": sys.argv[1:] if argv is None else argv})
+        print(f"wrote {out}")
+    if len({r.agents for r in results}) > 1:
+        prefix = args.plot or (str(out.with_suffix("")) if out else "eval")
+        for path in plot_agents(results, prefix):
+            print(f"wrote {path}")
+    if args.render:
+        print(f"renders in {render_dir}")
+    if args.export:
+        print(f"trajectories and maps in {args.export}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""MAPPO [27] baseline: one actor shared by all agents, all agents updated at once, no eq. 10 factor.
+
+Everything but the actor update is HAPPO's (happo.py): GAE, advantage normalisation, the Huber
+value loss with clipping (eqs. 11-12) on the shared critic, gradient clipping. The actor step is
+the plain PPO clipped surrogate (eq. 9 with M = A) over the samples of every agent together,
+so the agents are N samples of the same policy (parameter sharing; the observation tells an
+agent which mark is its own).
+"""
+from __future__ import annotations
+
+import torch
+
+from . import register
+from .happo import HAPPO
+from .losses import clipped_surrogate, policy_stats
+
+
+@register("mappo")
+class MAPPO(HAPPO):
+    shared_actor = True
+
+    def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
+                      adv: torch.Tensor) -> dict[str, float]:
+        """Simultaneous update. obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N)."""
+        a = self.cfg.algo
+        B, N = actions.shape
+        S = obs.shape[-1]
+        obs, actions = obs.reshape(B * N, S, S), actions.reshape(B * N)                 # (B*N, S, S), (B*N,)
+        old_logp, adv = old_logp.reshape(B * N), adv.reshape(B * N)                     # (B*N,), (B*N,)
+        actor, opt = self.actors[0], self.actor_opts[0]
+        for _ in range(a.ppo_epochs):
+            for mb in self._minibatches(B * N):
+                logp, entropy = actor.evaluate_actions(obs[mb], actions[mb])            # (b,), (b,)
+                L_policy = clipped_surrogate(logp, old_logp[mb], adv[mb], a.clip)       # eq. 9, M = A
+                self._step(opt, actor, L_policy - a.entropy_coef * entropy.mean())
+        return {"policy_loss": float(L_policy.detach()), "entropy": float(entropy.mean().detach()),
+                **policy_stats(logp, old_logp[mb], a.clip)}

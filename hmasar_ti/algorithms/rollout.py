@@ -1,0 +1,47 @@
+"""The rollout buffer the trainer fills from the env's tensors and every algorithm reads.
+
+It lives on the simulator's device and is allocated once; each step copies the env's own
+buffers (which the next step overwrites) into slot t. T = algo.rollout_steps, E = environments,
+N = agents, S = env.map_size.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class Rollout:
+    obs: torch.Tensor        # (T, E, N, S, S) float32  o_t, what the policy acted on
+    actions: torch.Tensor    # (T, E, N) int64          a_t
+    logp: torch.Tensor       # (T, E, N) float32        log pi_old(a_t | o_t)
+    values: torch.Tensor     # (T, E, N) float32        critic output at o_t (normalised scale if value_norm); 0 for masac
+    rewards: torch.Tensor    # (T, E, N) float32        r_t of each agent (SPEC 3)
+    dones: torch.Tensor      # (T, E) bool              the episode ended at step t (o_{t+1} is the next episode's)
+    truncated: torch.Tensor  # (T, E) bool              ... at its step limit, without success
+    final_obs: torch.Tensor  # (T, E, N, S, S) float32  last obs of the episode that ended at t (valid where dones)
+    next_obs: torch.Tensor   # (E, N, S, S) float32     o_T, the observation after the rollout
+
+    @classmethod
+    def allocate(cls, steps: int, num_envs: int, num_agents: int, map_size: int, device) -> "Rollout":
+        T, E, N, S = steps, num_envs, num_agents, map_size
+        f32 = dict(dtype=torch.float32, device=device)
+        return cls(obs=torch.zeros((T, E, N, S, S), **f32),
+                   actions=torch.zeros((T, E, N), dtype=torch.int64, device=device),
+                   logp=torch.zeros((T, E, N), **f32),
+                   values=torch.zeros((T, E, N), **f32),
+                   rewards=torch.zeros((T, E, N), **f32),
+                   dones=torch.zeros((T, E), dtype=torch.bool, device=device),
+                   truncated=torch.zeros((T, E), dtype=torch.bool, device=device),
+                   final_obs=torch.zeros((T, E, N, S, S), **f32),
+                   next_obs=torch.zeros((E, N, S, S), **f32))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.rewards.shape)  # type: ignore[return-value]
+
+    def next_observations(self) -> torch.Tensor:
+        """o'_t of every transition (T, E, N, S, S): o_{t+1} inside an episode, the final obs where it ended."""
+        nxt = torch.cat([self.obs[1:], self.next_obs.unsqueeze(0)], 0)            # (T, E, N, S, S)
+        return torch.where(self.dones[:, :, None, None, None], self.final_obs, nxt)

@@ -1,0 +1,413 @@
+"""Headless evaluation (SPEC 5, 8): run policies on a map set and compute SR, ASC, VSC, AFT, VFT.
+
+    cfg.eval -> load_maps(eval.maps) -> per (scenario, agents, policy): SearchEnv with eval.num_envs
+    environments (env.collision forced to forbid, env.max_steps = eval.max_steps) -> policy.act /
+    env.step until exactly eval.episodes episodes have finished -> per-episode steps / found /
+    success, keyed by episode index -> metrics
+
+Environments start new episodes as soon as theirs end (episode indices in order); episodes with an
+index >= eval.episodes are simulated but ignored (and not planned for), so every evaluated episode
+i runs on map i of the set with randomness from (eval.seed, i) whatever the batch size. Per-episode
+results stay in device tensors until the run ends; the loop reads one count per step.
+
+Metrics (SPEC 5): steps = the step at which the last target was found (success) or the step limit;
+SR = 100 * successes / episodes, ASC / VSC = mean / population variance of steps, AFT / VFT = mean /
+population variance of targets found.
+
+Robot level (`evaluate(..., robot=NAME)`, `evaluate.py --robot NAME`): every env step also goes
+through one `RobotTracker.update` launch (kernels/unicycle.py) with the positions before and after
+the step's moves. Those come from the step itself, not from the position ring: prev = agent_pos
+before `env.step`, new = prev + the action's move where the agent was not blocked (info.collided),
+which is the finished episode's true last position even where the auto-reset has already moved
+the agents to the next episode's start (so the last move counts and the reset jump never does).
+The finished episode's tallies are kept per episode index (`RobotTracker(num_episodes=...)`), so
+the robot numbers (`summarize_episodes`: feasible share, mission time at the minimal step durations
+and at the fixed step period, turns, end-pose errors) do not depend on eval.num_envs either.
+
+Export (`evaluate(..., export_dir=DIR)`): the positions of the first episodes are logged per step
+beside their actions, and `hmasar_ti.export.export_episodes` writes their timed trajectories and
+maps (CSV and ROS map_server .yaml/.pgm).
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from .config import Config, ConfigError
+from .env import SearchEnv
+from .maps import MapError, MapSet, load_maps
+from .policies import PolicyError, make_policy
+from .robot import RUN_KEYS, RobotProfile, load_robot
+from .runtime import REPO_ROOT
+
+_NPZ_SLICE = re.compile(r"^(?P<file>.*\.npz)(?P<slice>:[+-]?\d*:[+-]?\d*)$", re.IGNORECASE)
+METRICS = ("SR", "ASC", "VSC", "AFT", "VFT")
+# robot numbers copied to the top level of a JSON results entry (all of them are under "robot")
+ROBOT_KEYS = ("feasible_share", "feasible_share_moves", "team_feasible_share", "mission_time_s",
+              "mission_time_period_s", "turns", "u_turns", "max_pose_error_m", "max_heading_error_rad")
+MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int32)  # action -> (d_row, d_col)
+
+
+class EvaluationError(ValueError):
+    """The evaluation workload cannot be run as configured."""
+
+
+def as_list(value) -> list:
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+# ---------------------------------------------------------------- metrics
+def compute_metrics(steps: Sequence[int], found: Sequence[int], success: Sequence[bool]) -> dict:
+    """SR, ASC, VSC, AFT, VFT of SPEC 5 over the given episodes (variances are population variances)."""
+    steps = np.asarray(steps, dtype=np.float64)
+    found = np.asarray(found, dtype=np.float64)
+    success = np.asarray(success, dtype=bool)
+    if steps.size == 0:
+        raise EvaluationError("no episode to compute metrics over")
+    return {"SR": 100.0 * float(success.mean()), "ASC": float(steps.mean()), "VSC": float(steps.var()),
+            "AFT": float(found.mean()), "VFT": float(found.var())}
+
+
+# ---------------------------------------------------------------- maps
+def _resolve_file(text: str, root: Path) -> tuple[Path, str]:
+    """(file path, slice suffix) of a file source, relative paths resolved against `root` (or the
+    current directory where only that holds the file)."""
+    m = _NPZ_SLICE.match(text)
+    file_part, suffix = (m["file"], m["slice"]) if m and not Path(text).exists() else (text, "")
+    path = Path(file_part).expanduser()
+    if not path.is_absolute():
+        rooted = root / path
+        path = rooted if rooted.exists() or not path.exists() else path.resolve()
+    return path, suffix
+
+
+def resolve_maps(cfg: Config, root: Path = REPO_ROOT, notice: Callable[[str], None] = print) -> MapSet:
+    """The evaluation map set: eval.maps (relative paths from the repo root), or eval.fallback_maps
+    with a notice when eval.maps names a file that does not exist."""
+    source = cfg.eval.maps
+    size, largest = cfg.env.map_size, cfg.maps.largest_region
+    if not source.startswith("generated:"):
+        path, suffix = _resolve_file(source, root)
+        if not path.exists():
+            fallback = cfg.eval.fallback_maps
+            if not fallback:
+                raise EvaluationError(f"eval.maps = {source!r}: {path} does not exist (and eval.fallback_maps is "
+                                      f"empty)")
+            notice(f"notice: eval.maps {source!r} is absent ({path}); evaluating on eval.fallback_maps "
+                   f"{fallback!r} instead")
+            if fallback.startswith("generated:"):
+                return load_maps(fallback, size, largest)
+            fpath, fsuffix = _resolve_file(fallback, root)
+            return load_maps(f"{fpath}{fsuffix}", size, largest)
+        source = f"{path}{suffix}"
+    return load_maps(source, size, largest)
+
+
+def check_workload(cfg: Config, maps: MapSet) -> None:
+    episodes, count = cfg.eval.episodes, len(maps)
+    if count == 0:
+        raise EvaluationError(f"map set {maps.source!r} (eval.maps = {cfg.eval.maps!r}) holds no map")
+    if episodes > count and not cfg.eval.cycle_maps:
+        raise EvaluationError(f"eval.episodes = {episodes} is larger than the {count} maps of {maps.source!r}; "
+                              f"lower eval.episodes or set eval.cycle_maps=true (episode i on map i mod {count})")
+
+
+def run_config(cfg: Config, scenario: str, agents: int) -> Config:
+    """The config of one evaluation run: the scenario and team size, forbid collisions, eval.max_steps."""
+    run = copy.deepcopy(cfg)
+    run.env["scenario"] = scenario
+    run.env["num_agents"] = int(agents)
+    run.env["collision"] = "forbid"
+    run.env["max_steps"] = int(cfg.eval.max_steps)
+    return run
+
+
+# ---------------------------------------------------------------- one run
+@dataclass
+class RunResult:
+    policy: str
+    scenario: str
+    agents: int
+    episodes: int
+    steps: np.ndarray
+    found: np.ndarray
+    success: np.ndarray
+    wall_s: float
+    actions: torch.Tensor | None = None     # (render, max_steps, N) actions of the first episodes, for rendering
+    metrics: dict = field(default_factory=dict)
+    positions: torch.Tensor | None = None   # (record, max_steps + 1, N, 2) int32 cells of the first episodes, for export
+    robot: dict | None = None               # robot-level numbers (robot.summarize_episodes) with --robot
+
+    def row(self, extra: dict | None = None) -> dict:
+        out = {"policy": self.policy, "scenario": self.scenario, "agents": self.agents, "episodes": self.episodes,
+               **self.metrics, "wall_s": round(self.wall_s, 3),
+               "episode_steps": self.steps.tolist(), "episode_found": self.found.tolist()}
+        if self.robot is not None:
+            out.update({k: self.robot[k] for k in ROBOT_KEYS})
+            out["robot"] = self.robot
+        out.update(extra or {})
+        return out
+
+
+def robot_profile(cfg: Config, name: str | None = None) -> RobotProfile:
+    """The robot profile `name` (default cfg.robot.profile) with the config's robot settings
+    (cell_size_m, step_period_s, control_dt_s); an unknown name is a RobotError (a ConfigError)."""
+    section = cfg.robot
+    return load_robot(name or section.profile, {k: section[k] for k in RUN_KEYS})
+
+
+def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None, record: int = 0,
+                 robot: RobotProfile | None = None) -> RunResult:
+    """Run `policy` until episodes 0..eval.episodes-1 have all finished; `record` > 0 also keeps the
+    actions and the cells of the first `record` episodes (for rendering and export); `robot` also
+    tracks every step at the robot level (one launch per env step) and fills `RunResult.robot`."""
+    ev = run_cfg.eval
+    episodes = int(ev.episodes)
+    num_envs = min(int(ev.num_envs), episodes)
+    window = int(run_cfg.hybrid.window)
+    t0 = time.perf_counter()
+    env = SearchEnv(run_cfg, maps, num_envs, seed=ev.seed, device=run_cfg.device, keep_final_obs=False,
+                    history_len=window)
+    dev = env.device
+    policy.episode_limit = episodes
+    env.reset()
+    policy.reset(env)
+    steps = torch.full((episodes,), -1, dtype=torch.int32, device=dev)
+    found = torch.full((episodes,), -1, dtype=torch.int32, device=dev)
+    success = torch.zeros(episodes, dtype=torch.bool, device=dev)
+    max_steps = int(run_cfg.env.max_steps)
+    record = min(int(record), episodes)
+    log = torch.zeros((max(record, 1), max_steps, env.num_agents), dtype=torch.int32, device=dev) if record else None
+    pos_log = torch.full((max(record, 1), max_steps + 1, env.num_agents, 2), -1, dtype=torch.int32,
+                         device=dev) if record else None
+    tracker = None
+    if robot is not None:
+        from .robot import RobotTracker
+        tracker = RobotTracker(robot, num_envs, env.num_agents, dev, num_episodes=episodes)
+    moves = MOVES.to(dev)
+    prev = torch.zeros_like(env.agent_pos)
+    finished = 0
+    limit = (math.ceil(episodes / num_envs) + 1) * max_steps + 1
+    for _ in range(limit):
+        if finished >= episodes:
+            break
+        actions = policy.act(env)
+        if tracker is not None or log is not None:
+            prev.copy_(env.agent_pos)
+        if log is not None:
+            rows = env.episode < record
+            ep_rows, t_rows = env.episode[rows].long(), env.step_count[rows].long()
+            log[ep_rows, t_rows] = actions[rows].to(torch.int32)
+            pos_log[ep_rows, t_rows] = prev[rows]
+        _, _, done, info = env.step(actions)
+        if tracker is not None or log is not None:
+            # the cells after the moves, before any auto-reset: a blocked agent stays where it was
+            new = torch.where(info.collided.unsqueeze(-1), prev, prev + moves[actions.long()])
+            if tracker is not None:
+                tracker.update(prev, new, done, info.episode_index)
+            if log is not None:
+                pos_log[ep_rows, t_rows + 1] = new[rows]
+        keep = done & (info.episode_index < episodes)
+        idx = info.episode_index[keep].long()
+        n = int(idx.numel())
+        if n:
+            steps[idx] = info.episode_steps[keep]
+            found[idx] = info.episode_found[keep]
+            success[idx] = info.episode_success[keep]
+            finished += n
+            if progress is not None:
+                progress.update(n)
+    else:
+        raise RuntimeError(f"evaluation of {name!r} did not finish {episodes} episodes in {limit} steps")
+    res = RunResult(name, run_cfg.env.scenario, env.num_agents, episodes, steps.cpu().numpy(), found.cpu().numpy(),
+                    success.cpu().numpy(), time.perf_counter() - t0, log, positions=pos_log)
+    if (res.steps < 0).any():
+        raise RuntimeError(f"evaluation of {name!r}: episodes {np.flatnonzero(res.steps < 0)[:5]} never finished")
+    res.metrics = compute_metrics(res.steps, res.found, res.success)
+    if tracker is not None:
+        res.robot = tracker.episode_summary(episodes)
+    return res
+
+
+# ---------------------------------------------------------------- the whole evaluation
+def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None, hybrid: bool | None = None,
+             progress: bool = True, render: int = 0, render_dir: str | os.PathLike | None = None,
+             maps: MapSet | None = None, notice: Callable[[str], None] = print, robot: str | bool | None = None,
+             export_dir: str | os.PathLike | None = None, export_episodes: int | None = None,
+             export_timing: str = "period") -> list[RunResult]:
+    """Every (scenario, agents, policy) of cfg.eval; returns one RunResult each (metrics filled).
+
+    robot: a profile name or file (True: cfg.robot.profile) to track every step at the robot level
+    (RunResult.robot). export_dir: write the timed trajectories and maps of the first
+    `export_episodes` episodes (default: `render`, at least 1) of every run there (see
+    hmasar_ti.export; the trajectories use the `robot` profile, else cfg.robot.profile).
+    """
+    names = [p.strip() for p in policies if p.strip()]
+    if not names:
+        raise PolicyError("no policy given (--policy NAME[,NAME...])")
+    profile = None
+    if robot:
+        profile = robot_profile(cfg, None if robot is True else str(robot))
+    export_count = 0
+    export_profile = None
+    if export_dir is not None:
+        from .export import check_timing
+        check_timing(export_timing)
+        export_count = int(export_episodes) if export_episodes is not None else max(int(render), 1)
+        if export_count < 1:
+            raise EvaluationError(f"export episodes = {export_count}; expected at least 1")
+        export_count = min(export_count, int(cfg.eval.episodes))
+        export_profile = profile or robot_profile(cfg)
+    record = max(int(render), export_count)
+    scenarios = as_list(cfg.eval.scenarios)
+    agent_counts = [int(a) for a in as_list(cfg.eval.agents)]
+    if maps is None:
+        maps = resolve_maps(cfg, notice=notice)
+    check_workload(cfg, maps)
+    # fail fast on names and checkpoints before any simulation
+    for name in names:
+        _make(name, run_config(cfg, scenarios[0], agent_counts[0]), checkpoint, hybrid)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=cfg.eval.episodes * len(scenarios) * len(agent_counts) * len(names), unit="ep",
+                   desc="evaluate", dynamic_ncols=True)
+    results = []
+    try:
+        for scenario in scenarios:
+            for agents in agent_counts:
+                run_cfg = run_config(cfg, scenario, agents)
+                for name in names:
+                    policy = _make(name, run_cfg, checkpoint, hybrid)
+                    label = getattr(policy, "name", name)
+                    if bar is not None:
+                        bar.set_postfix_str(f"{label} {scenario} N={agents}")
+                    res = run_episodes(run_cfg, maps, policy, label, bar, record=record, robot=profile)
+                    results.append(res)
+                    if render:
+                        from .rendering import render_episodes
+                        render_episodes(run_cfg, maps, res, render, Path(render_dir or "renders"))
+                    if export_count:
+                        from .export import export_episodes as write_exports
+                        write_exports(run_cfg, maps, res, export_count, Path(export_dir), export_profile,
+                                      timing=export_timing)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results
+
+
+def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | None):
+    from .policies import POLICIES
+    return make_policy(name, run_cfg, None if name in POLICIES else checkpoint, hybrid)
+
+
+# ---------------------------------------------------------------- reporting
+def format_tables(results: Sequence[RunResult], cfg: Config | None = None) -> str:
+    """One table per (scenario, agents), laid out like the paper's Tables I and II."""
+    out = []
+    keys = []
+    for r in results:
+        if (r.scenario, r.agents) not in keys:
+            keys.append((r.scenario, r.agents))
+    for scenario, agents in keys:
+        rows = [r for r in results if r.scenario == scenario and r.agents == agents]
+        head = f"Scenario {scenario}: {agents} agents, {rows[0].episodes} episodes"
+        if cfg is not None:
+            head += f", max {cfg.eval.max_steps} steps, seed {cfg.eval.seed}"
+        width = max(9, *(len(r.policy) for r in rows))
+        lines = [head, f"{'Algorithm':<{width}}  {'SR (%)':>7}  {'ASC':>7}  {'VSC':>9}  {'AFT':>5}  {'VFT':>5}"]
+        for r in rows:
+            m = r.metrics
+            lines.append(f"{r.policy:<{width}}  {m['SR']:7.2f}  {m['ASC']:7.2f}  {m['VSC']:9.2f}  {m['AFT']:5.2f}  "
+                         f"{m['VFT']:5.2f}")
+        out.append("\n".join(lines))
+        robot_rows = [r for r in rows if r.robot is not None]
+        if robot_rows:
+            out.append(format_robot_table(robot_rows, width))
+    return "\n\n".join(out)
+
+
+def _pct(x: float | None) -> str:
+    return "    n/a" if x is None else f"{100.0 * x:7.2f}"
+
+
+def format_robot_table(rows: Sequence[RunResult], width: int = 9) -> str:
+    """The robot-level table of one (scenario, agents): feasibility, mission times, turns, pose error."""
+    first = rows[0].robot
+    head = (f"Robot {first['robot']}: cell {first['cell_size_m']:g} m, step period {first['step_period_s']:g} s; "
+            f"feasible share of agent steps / moves / team steps (%), mission time at the minimal step "
+            f"durations / at the step period (s), turns and U-turns per episode (all agents), largest end-pose error")
+    lines = [head, f"{'Algorithm':<{width}}  {'Feas%':>7}  {'FeasMv%':>7}  {'Team%':>7}  {'T_min s':>8}  "
+                   f"{'T_per s':>8}  {'Turns':>7}  {'U-turns':>7}  {'PoseErr mm':>10}"]
+    for r in rows:
+        b = r.robot
+        lines.append(f"{r.policy:<{width}}  {_pct(b['feasible_share'])}  {_pct(b['feasible_share_moves'])}  "
+                     f"{_pct(b['team_feasible_share'])}  {b['mission_time_s']:8.1f}  "
+                     f"{b['mission_time_period_s']:8.1f}  {b['turns']:7.2f}  {b['u_turns']:7.2f}  "
+                     f"{1000.0 * b['max_pose_error_m']:10.3f}")
+    return "\n".join(lines)
+
+
+def write_json(results: Sequence[RunResult], path: str | os.PathLike, cfg: Config, extra: dict | None = None) -> Path:
+    """{"results": [...], "config": ...} written atomically (tmp file, then os.replace)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    common = {"maps": cfg.eval.maps, "seed": cfg.eval.seed, "max_steps": cfg.eval.max_steps}
+    payload = {"results": [r.row(common) for r in results], "eval": cfg.eval.to_dict(), **(extra or {})}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=1))
+    os.replace(tmp, path)
+    return path
+
+
+def plot_agents(results: Sequence[RunResult], prefix: str | os.PathLike) -> list[Path]:
+    """Per scenario, SR and ASC against the team size (the paper's Figs. 8 and 9); one PNG each."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    prefix = Path(prefix)
+    for scenario in dict.fromkeys(r.scenario for r in results):
+        rows = [r for r in results if r.scenario == scenario]
+        if len({r.agents for r in rows}) < 2:
+            continue
+        fig, (ax_sr, ax_asc) = plt.subplots(1, 2, figsize=(9, 3.6))
+        for policy in dict.fromkeys(r.policy for r in rows):
+            pr = sorted((r for r in rows if r.policy == policy), key=lambda r: r.agents)
+            n = [r.agents for r in pr]
+            ax_sr.plot(n, [r.metrics["SR"] for r in pr], marker="o", label=policy)
+            ax_asc.plot(n, [r.metrics["ASC"] for r in pr], marker="s", label=policy)
+        for ax, label in ((ax_sr, "SR (%)"), (ax_asc, "ASC (steps)")):
+            ax.set_xlabel("agents")
+            ax.set_ylabel(label)
+            ax.set_xticks(sorted({r.agents for r in rows}))
+            ax.grid(alpha=0.3)
+        ax_sr.set_ylim(0, 100)
+        ax_asc.legend(fontsize=8)
+        fig.suptitle(f"Scenario {scenario}: SR and ASC against the number of agents")
+        fig.tight_layout()
+        out = prefix.with_name(f"{prefix.name}_{scenario}_agents.png")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        fig.savefig(tmp, dpi=120, format="png")
+        plt.close(fig)
+        os.replace(tmp, out)
+        written.append(out)
+    return written
+
+
+__all__ = ["EvaluationError", "compute_metrics", "resolve_maps", "check_workload", "run_config", "run_episodes",
+           "evaluate", "format_tables", "format_robot_table", "robot_profile", "write_json", "plot_agents",
+           "RunResult", "ConfigError", "MapError", "ROBOT_KEYS"]

@@ -1,0 +1,321 @@
+"""The one runner loop: collect a rollout from the batched env, update, curriculum, log, checkpoint.
+
+    cfg -> maps -> SearchEnv (E environments on the device) -> algorithm (ALGORITHMS[cfg.algo.name])
+    every iteration:
+        T = algo.rollout_steps steps: act on env.obs, env.step, copy obs/actions/rewards/dones
+            into the device Rollout buffer (the env's tensors are its own, overwritten each step)
+        algo.update(rollout)
+        curriculum.record(mean episode reward) -> env.set_step_limits(t range)   (eqs. 3-4)
+        metrics.csv row, tqdm, checkpoint (atomic) every train.checkpoint_every iterations
+
+Per step nothing crosses between host and device: episode statistics accumulate in device
+tensors and are read once per iteration. A run folder `runs/<train.name>/` holds config.yaml (the
+merged config), metrics.csv, curves.png, last.pt (full state, for --resume) and best.pt.
+
+Reproducibility: network initialisation comes from torch.manual_seed(train.seed), every random
+draw of the trainer and algorithm from one torch.Generator seeded with train.seed, and the env's
+from its counter-based streams (SPEC 1). A checkpoint holds the env's state tensors, the
+generator's state, the optimisers and the curriculum, so resuming continues the same sequence.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from .algorithms import get_algorithm  # importing it registers hct, happo, happo_nc, mappo, masac
+from .algorithms.rollout import Rollout
+from .checkpoint import export_model, load_checkpoint, save_checkpoint
+from .config import Config, load_config, save_config
+from .curriculum import Curriculum
+from .env import SearchEnv
+from .maps import load_maps
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+# env tensors that are fixed by the map set and config (not saved in a checkpoint)
+_ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs"}
+
+METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo", "t_hi", "episodes",
+                 "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",
+                 "collisions", "rollout_s", "update_s", "policy_loss", "value_loss", "entropy", "approx_kl",
+                 "clip_fraction", "q_loss", "alpha"]
+
+
+def _maps_for(cfg: Config):
+    """maps.source (relative paths tried from the working directory, then the project root), or
+    train.fallback_maps with a notice when it names a file that is absent."""
+    src = cfg.maps.source
+    if not src.startswith("generated:"):
+        path = src.split(":")[0]
+        if not os.path.exists(path) and not os.path.isabs(path) and (REPO_ROOT / path).exists():
+            src = str(REPO_ROOT / path) + src[len(path):]
+        elif not os.path.exists(path) and cfg.train.fallback_maps:
+            print(f"notice: maps.source {src!r} is absent; training on train.fallback_maps "
+                  f"{cfg.train.fallback_maps!r} instead", file=sys.stderr)
+            src = cfg.train.fallback_maps
+    return load_maps(src, cfg.env.map_size, cfg.maps.largest_region)
+
+
+def env_state(env: SearchEnv) -> dict:
+    """Every state tensor of the env (copies), plus its step-limit range and episode counter."""
+    tensors = {k: v.detach().clone() for k, v in vars(env).items()
+               if isinstance(v, torch.Tensor) and k not in _ENV_CONSTANTS}
+    return {"tensors": tensors, "limit_lo": env.limit_lo, "limit_hi": env.limit_hi, "started": env._started}
+
+
+def load_env_state(env: SearchEnv, state: dict) -> None:
+    for k, v in state["tensors"].items():
+        cur = getattr(env, k)
+        if cur.shape != v.shape:
+            raise ValueError(f"saved env tensor {k} has shape {tuple(v.shape)}, this env {tuple(cur.shape)}")
+        cur.copy_(v)
+    env.set_step_limits(state["limit_lo"], state["limit_hi"])
+    env._started = bool(state["started"])
+
+
+class Trainer:
+    def __init__(self, cfg: Config, run_dir: str | os.PathLike | None = None, maps=None, resume: bool = False):
+        self.cfg = cfg
+        tr = cfg.train
+        if tr.torch_threads:
+            torch.set_num_threads(tr.torch_threads)
+        self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / tr.name
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(tr.seed)
+        self.maps = maps if maps is not None else _maps_for(cfg)
+        self.env = SearchEnv(cfg, self.maps, tr.num_envs, seed=tr.seed, device=cfg.device)
+        self.device = dev = self.env.device
+        self.gen = torch.Generator(device=dev)
+        self.gen.manual_seed(tr.seed)
+        self.algo = get_algorithm(cfg.algo.name)(cfg, dev, self.gen)
+        self.curriculum = Curriculum.from_config(cfg)
+        E, N, S, T = tr.num_envs, cfg.env.num_agents, cfg.env.map_size, cfg.algo.rollout_steps
+        self.buf = Rollout.allocate(T, E, N, S, dev)
+        # device accumulators of episode statistics
+        self.ep_return = torch.zeros(E, device=dev)          # (E,) running return (mean over agents) of each episode
+        self.stats = torch.zeros(6, dtype=torch.float64, device=dev)  # episodes, return, success, found, length, collisions
+        self.iteration = 0
+        self.env_steps = 0
+        self.wall_s = 0.0
+        self.best_score: tuple | None = None
+        self._best_pending = False
+        self.rows: list[dict] = []
+        if resume:
+            self._resume()
+        else:
+            self.env.set_step_limits(*self.curriculum.step_limit_range())
+            self.env.reset()
+            save_config(cfg, self.run_dir / "config.yaml")
+            self._write_metrics_header()
+
+    # ------------------------------------------------------------------ the loop
+    def collect(self) -> None:
+        """T env steps into self.buf, straight from the env's tensors."""
+        env, buf, algo = self.env, self.buf, self.algo
+        for t in range(buf.rewards.shape[0]):
+            obs = env.obs                                                   # (E, N, S, S) env's buffer
+            buf.obs[t].copy_(obs)
+            actions, logp, values = algo.act(obs)                           # (E, N) x3
+            buf.actions[t].copy_(actions)
+            buf.logp[t].copy_(logp)
+            buf.values[t].copy_(values)
+            _, reward, done, info = env.step(actions)
+            buf.rewards[t].copy_(reward)                                    # (E, N)
+            buf.dones[t].copy_(done)                                        # (E,)
+            buf.truncated[t].copy_(info.truncated)                          # (E,)
+            buf.final_obs[t].copy_(info.final_obs)                          # (E, N, S, S)
+            # episode statistics, on the device
+            self.ep_return += reward.mean(1)
+            d = done.double()
+            self.stats += torch.stack([d.sum(), (self.ep_return.double() * d).sum(),
+                                       (info.episode_success & done).double().sum(),
+                                       (info.episode_found.double() * d).sum(),
+                                       (info.episode_steps.double() * d).sum(),
+                                       info.collided.double().sum()])
+            self.ep_return.masked_fill_(done, 0.0)
+        buf.next_obs.copy_(env.obs)
+
+    def iterate(self) -> dict:
+        """One iteration: rollout, update, curriculum. Returns the metrics row."""
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        self.stats.zero_()
+        self.collect()
+        t1 = time.perf_counter()
+        upd = self.algo.update(self.buf)
+        t2 = time.perf_counter()
+        E, T = cfg.train.num_envs, cfg.algo.rollout_steps
+        self.iteration += 1
+        self.env_steps += E * T
+        self.wall_s += t2 - t0
+        n, ret, succ, found, length, coll = self.stats.tolist()            # one read per iteration
+        mean_reward = ret / n if n else float("nan")
+        # E: the curriculum's, or the fixed step limit without curriculum
+        row_e = self.curriculum.e if self.curriculum.enabled else self.cfg.env.max_steps
+        lo, hi = self.env.limit_lo, self.env.limit_hi
+        if n:
+            if self.curriculum.record(mean_reward):
+                self.env.set_step_limits(*self.curriculum.step_limit_range())
+        row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
+               "steps_per_s": round(E * T / (t2 - t0), 1), "E": row_e, "t_lo": lo, "t_hi": hi, "episodes": int(n),
+               "mean_reward": mean_reward, "best_reward": self.curriculum.best, "stale": self.curriculum.stale,
+               "success_rate": succ / n if n else float("nan"), "mean_found": found / n if n else float("nan"),
+               "mean_length": length / n if n else float("nan"), "collisions": coll / (E * T),
+               "rollout_s": round(t1 - t0, 4), "update_s": round(t2 - t1, 4)}
+        row.update({k: v for k, v in upd.items() if k in METRIC_FIELDS})
+        if n:
+            score = (row_e, mean_reward)  # best.pt: the furthest curriculum stage, then the best reward in it
+            if self.best_score is None or score > self.best_score:
+                self.best_score = score
+                self._best_pending = True
+        return row
+
+    def done(self) -> bool:
+        return self.env_steps >= self.cfg.train.total_steps or self.curriculum.finished
+
+    def run(self) -> list[dict]:
+        tr = self.cfg.train
+        bar = None
+        if tr.progress:
+            from tqdm import tqdm
+            bar = tqdm(total=tr.total_steps, initial=min(self.env_steps, tr.total_steps), unit="step",
+                       dynamic_ncols=True, desc=tr.name)
+        try:
+            while not self.done():
+                self._best_pending = False
+                row = self.iterate()
+                self.rows.append(row)
+                if self.iteration % tr.log_every == 0:
+                    self._append_metrics(row)
+                if self._best_pending:
+                    self.save(self.run_dir / "best.pt")
+                if self.iteration % tr.checkpoint_every == 0:
+                    self.save(self.run_dir / "last.pt")
+                    self.plot()
+                elif self.iteration % tr.plot_every == 0:
+                    self.plot()
+                if bar is not None:
+                    bar.update(min(self.env_steps, tr.total_steps) - bar.n)
+                    bar.set_postfix(sps=f"{row['steps_per_s']:.0f}", R=f"{row['mean_reward']:.2f}",
+                                    SR=f"{row['success_rate']:.2f}", E=row["E"], refresh=False)
+            self.save(self.run_dir / "last.pt")
+            self.plot()
+        finally:
+            if bar is not None:
+                bar.close()
+        return self.rows
+
+    # ------------------------------------------------------------------ files
+    def _write_metrics_header(self) -> None:
+        path = self.run_dir / "metrics.csv"
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(",".join(METRIC_FIELDS) + "\n")
+        os.replace(tmp, path)
+
+    def _append_metrics(self, row: dict) -> None:
+        with open(self.run_dir / "metrics.csv", "a", newline="") as f:
+            csv.DictWriter(f, METRIC_FIELDS, extrasaction="ignore").writerow(row)
+            f.flush()
+
+    def checkpoint_payload(self) -> dict:
+        return {"kind": "train", "algo": self.cfg.algo.name, "config": self.cfg.to_dict(),
+                "policy": self.algo.policy_state(),
+                "meta": {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+                         "curriculum_E": self.curriculum.e, "curriculum_finished": self.curriculum.finished,
+                         "best_score": self.best_score},
+                "algo_state": self.algo.state_dict(), "curriculum": self.curriculum.state_dict(),
+                "trainer": {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+                            "best_score": self.best_score, "generator": self.gen.get_state(),
+                            "ep_return": self.ep_return.clone(), "env": env_state(self.env)}}
+
+    def save(self, path: Path) -> None:
+        save_checkpoint(path, self.checkpoint_payload())
+
+    def export(self, path: Path, source: str = "best.pt") -> None:
+        export_model(load_checkpoint(self.run_dir / source), path)
+
+    def _resume(self) -> None:
+        ckpt = load_checkpoint(self.run_dir / "last.pt", map_location=self.device)
+        if ckpt["kind"] != "train":
+            raise ValueError(f"{ckpt['path']} is a {ckpt['kind']} checkpoint; --resume needs a run's last.pt")
+        saved = ckpt["config"]
+        for key in ("algo", "env", "network", "curriculum"):
+            if saved[key] != self.cfg.to_dict()[key]:
+                raise ValueError(f"cannot resume {self.run_dir}: its config section {key!r} differs from this one")
+        self.algo.load_state_dict(ckpt["algo_state"])
+        self.curriculum.load_state_dict(ckpt["curriculum"])
+        st = ckpt["trainer"]
+        self.iteration, self.env_steps, self.wall_s = int(st["iteration"]), int(st["env_steps"]), float(st["wall_s"])
+        self.best_score = tuple(st["best_score"]) if st["best_score"] is not None else None
+        self.gen.set_state(st["generator"].cpu() if self.device.type == "cpu" else st["generator"])
+        self.ep_return.copy_(st["ep_return"])
+        load_env_state(self.env, st["env"])
+        # keep the metrics rows up to the checkpoint (a killed run may have logged past it)
+        path = self.run_dir / "metrics.csv"
+        rows = []
+        if path.is_file():
+            with open(path, newline="") as f:
+                # a row cut short by a kill has missing fields (None): dropped with the rows past the checkpoint
+                rows = [r for r in csv.DictReader(f)
+                        if None not in r.values() and r["iteration"].isdigit() and int(r["iteration"]) <= self.iteration]
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, METRIC_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(buf.getvalue())
+        os.replace(tmp, path)
+        self.rows = [{k: _num(v) for k, v in r.items()} for r in rows]
+        save_config(self.cfg, self.run_dir / "config.yaml")
+
+    def plot(self) -> None:
+        """curves.png: mean episode reward, success rate and the curriculum's E against env steps."""
+        if not self.rows:
+            return
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        x = [r["env_steps"] for r in self.rows]
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+        for ax, key, label in zip(axes, ("mean_reward", "success_rate", "E"),
+                                  ("mean episode reward", "success rate", "curriculum E")):
+            ax.plot(x, [r[key] for r in self.rows], lw=1)
+            ax.set_xlabel("environment steps")
+            ax.set_title(label)
+            ax.grid(alpha=0.3)
+        fig.suptitle(f"{self.cfg.train.name} ({self.cfg.algo.name}, {self.cfg.env.scenario})")
+        fig.tight_layout()
+        tmp = self.run_dir / "curves.tmp.png"
+        fig.savefig(tmp, dpi=90)
+        plt.close(fig)
+        os.replace(tmp, self.run_dir / "curves.png")
+
+
+def _num(v: str):
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return v
+    return int(f) if f.is_integer() and "." not in str(v) and "e" not in str(v).lower() else f
+
+
+def train(config: str | os.PathLike | None, overrides=(), run_dir=None) -> Trainer:
+    """Train from a config file plus overrides; returns the finished Trainer."""
+    cfg = load_config(config, list(overrides))
+    trainer = Trainer(cfg, run_dir)
+    trainer.run()
+    return trainer
+
+
+def resume(run_dir: str | os.PathLike, overrides=()) -> Trainer:
+    """Continue the run in `run_dir` from its last.pt, with its saved config (plus overrides)."""
+    run_dir = Path(run_dir)
+    cfg = load_config(run_dir / "config.yaml", list(overrides))
+    trainer = Trainer(cfg, run_dir, resume=True)
+    trainer.run()
+    return trainer

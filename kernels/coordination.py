@@ -1,0 +1,214 @@
+"""Coordinated multi-agent goal assignment in the manner of Burgard et al. (2005), for the `coordinated` planner.
+
+Per environment, every step:
+
+1. one BFS per agent over the known free cells (all (environment, agent) pairs in parallel), the
+   cells of the other agents blocked (`avoid_agents`) so that an agent does not plan through a
+   teammate standing in its way; an agent boxed in by teammates plans through them instead;
+2. two value layers per cell, in integer units (so that every backend and batch size makes the
+   same choices): `unknown` = UNIT for an unknown cell with a known free 4-neighbour (the unknown
+   side of a frontier), `stale` = stale_milli * min(age, stale_steps) / stale_steps for a known
+   free cell, age = steps since it was last seen (tau / 0.3 scaled by the stale weight); once no
+   agent can reach a frontier the stale weight is UNIT, so the team turns to re-searching the
+   cells it has not seen for longest. Each layer's summed-area table is built once per
+   environment, so any window sum costs four look-ups;
+3. Burgard's greedy assignment: in each of N rounds every agent without a goal finds its best
+   goal given the goals assigned so far, and the agent whose best goal has the largest utility
+   takes it (ties to the lower index). The gain of a candidate goal cell is the
+   stale value in the square window of Chebyshev radius `radius` around it, plus, if the cell is a
+   frontier cell, the unknown value there (only a frontier cell is sure to reveal its unknown
+   neighbours once reached); minus, for every goal already assigned, the value in
+   the overlap of the two windows (Burgard's discount of what other robots will already cover).
+   Utility = gain - beta * path length - rank_cost * (number of teammates nearer to the cell by
+   path, MinPos-style, so that a frontier closer to a teammate is left to it) + a hysteresis bonus
+   for the agent's previous goal (against dithering between goals of nearly equal utility).
+   Candidates are the reached cells other than the agent's own with a positive gain, in BFS order,
+   so ties go to the nearer cell. The agent takes the first action of a shortest path to its goal;
+   with no candidate it moves at random (counter-based draw).
+
+With stale_weight 0 (the default) the planner works frontiers first and stale cells once the map
+is explored; a positive weight mixes re-search into the exploration. A step costs N BFS plus
+O(N^3 * reached cells) look-ups per environment.
+"""
+import taichi as ti
+
+from .common import FREE, I8_3, I32_1, I32_2, I32_3, U8_1
+from .paths import NEIGHBOURS, NO_CELL, bfs_search, first_step, is_frontier
+from .sampling import random_action
+
+UNIT = 1000             # value of one unknown frontier-side cell
+# state columns
+OWNER = 0               # episode index the row belongs to
+GOAL = 1                # the agent's goal (cell row * W + col), NO_CELL none
+REACHED = 2             # cells reached by this step's BFS
+FRONTIER = 3            # nearest frontier cell of this step's BFS, NO_CELL none
+ASSIGNED = 4            # 1 once the agent has its goal in this step's assignment
+THROUGH = 5             # 1 once this step's BFS was redone through the teammates' cells
+STATE_COLUMNS = 6
+
+
+@ti.func
+def cell_values(known: ti.template(), last_seen: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32, now: ti.i32,
+                stale_steps: ti.i32, stale_milli: ti.i32) -> ti.math.ivec2:
+    """(unknown value, stale value) of one cell: UNIT for an unknown cell next to a known free one,
+    stale_milli * min(age, stale_steps) / stale_steps for a known free cell."""
+    height = known.shape[1]
+    width = known.shape[2]
+    k = known[e, r, c]
+    v = ti.math.ivec2(0, 0)
+    if k == FREE:
+        age = ti.min(now - last_seen[e, r, c], stale_steps)
+        v[1] = (stale_milli * age) // stale_steps
+    elif k < 0:
+        for n in ti.static(range(4)):
+            nr = r + NEIGHBOURS[n][0]
+            nc = c + NEIGHBOURS[n][1]
+            if 0 <= nr < height and 0 <= nc < width:
+                if known[e, nr, nc] == FREE:
+                    v[0] = UNIT
+    return v
+
+
+@ti.func
+def box_sum(integral: ti.template(), e: ti.i32, base: ti.i32, stride: ti.i32, r0: ti.i32, c0: ti.i32, r1: ti.i32,
+            c1: ti.i32) -> ti.i32:
+    """Sum of one layer's values (the layer's table starts at `base`) in rows r0..r1, columns c0..c1
+    (inclusive, already clamped to the grid)."""
+    s = 0
+    if r0 <= r1 and c0 <= c1:
+        s = (integral[e, base + (r1 + 1) * stride + c1 + 1] - integral[e, base + r0 * stride + c1 + 1]
+             - integral[e, base + (r1 + 1) * stride + c0] + integral[e, base + r0 * stride + c0])
+    return s
+
+
+@ti.func
+def window_sum(integral: ti.template(), e: ti.i32, base: ti.i32, stride: ti.i32, height: ti.i32, width: ti.i32,
+               r0: ti.i32, c0: ti.i32, r1: ti.i32, c1: ti.i32, radius: ti.i32) -> ti.i32:
+    """Sum over the intersection of the windows of radius `radius` around (r0, c0) and (r1, c1)."""
+    return box_sum(integral, e, base, stride, ti.max(ti.max(r0, r1) - radius, 0), ti.max(ti.max(c0, c1) - radius, 0),
+                   ti.min(ti.min(r0, r1) + radius, height - 1), ti.min(ti.min(c0, c1) + radius, width - 1))
+
+
+@ti.func
+def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+              state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32, radius: ti.i32,
+              beta_milli: ti.i32, hysteresis_milli: ti.i32, rank_milli: ti.i32) -> ti.math.ivec2:
+    """(cell, utility): the reached cell (other than the agent's own) of largest utility with a positive
+    gain, given the goals of the agents already assigned; NO_CELL if none."""
+    height = known.shape[1]
+    width = known.shape[2]
+    stride = width + 1
+    layer = (height + 1) * stride
+    num_agents = state.shape[1]
+    best = NO_CELL
+    best_u = 0
+    for i in range(1, reached):
+        cell = queue[e, a, i]
+        r = cell // width
+        c = cell % width
+        frontier = is_frontier(known, e, cell)
+        gain = window_sum(integral, e, layer, stride, height, width, r, c, r, c, radius)
+        if frontier:
+            gain += window_sum(integral, e, 0, stride, height, width, r, c, r, c, radius)
+        for b in range(num_agents):   # Burgard: what assigned agents' goals will cover is worth nothing
+            g = state[e, b, GOAL]
+            if state[e, b, ASSIGNED] and g >= 0 and gain > 0:
+                gr = g // width
+                gc = g % width
+                gain -= window_sum(integral, e, layer, stride, height, width, r, c, gr, gc, radius)
+                if frontier and is_frontier(known, e, g):
+                    gain -= window_sum(integral, e, 0, stride, height, width, r, c, gr, gc, radius)
+        if gain > 0:
+            d = dist[e, a, cell]
+            u = gain - beta_milli * d
+            for b in range(num_agents):   # MinPos: teammates nearer to the cell
+                db = dist[e, b, cell]
+                if b != a and 0 <= db < d:
+                    u -= rank_milli
+            if cell == previous:
+                u += hysteresis_milli
+            if best < 0 or u > best_u:
+                best = cell
+                best_u = u
+    return ti.math.ivec2(best, best_u)
+
+
+@ti.kernel
+def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent_pos: I32_3,
+                        active: U8_1, dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3, actions: I32_2,
+                        seed: ti.u32, stale_steps: ti.i32, radius: ti.i32, stale_milli: ti.i32,
+                        beta_milli: ti.i32, stale_beta_milli: ti.i32, hysteresis_milli: ti.i32, rank_milli: ti.i32,
+                        avoid_agents: ti.i32):
+    """actions[e, a] for every agent of the active environments (see the module docstring).
+
+    integral: (E, 2 * (H+1) * (W+1)) scratch for the two summed-area tables (unknown, stale)."""
+    height = known.shape[1]
+    width = known.shape[2]
+    stride = width + 1
+    layer = (height + 1) * stride
+    num_agents = agent_pos.shape[1]
+    # 1. the BFS of every (environment, agent), in parallel
+    for e, a in actions:
+        if active[e]:
+            if state[e, a, OWNER] != episode[e]:
+                state[e, a, OWNER] = episode[e]
+                state[e, a, GOAL] = NO_CELL
+            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+            res = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, avoid_agents)
+            state[e, a, REACHED] = res[0]
+            state[e, a, FRONTIER] = res[1]
+            state[e, a, THROUGH] = 0
+    # 2-3. per environment: the value tables and the sequential assignment
+    for e in range(actions.shape[0]):
+        if active[e]:
+            now = step[e]
+            explored = 1
+            for a in range(num_agents):
+                if state[e, a, FRONTIER] >= 0:
+                    explored = 0
+            weight = UNIT if explored else stale_milli
+            cost = stale_beta_milli if explored else beta_milli
+            for c in range(stride):
+                integral[e, c] = 0
+                integral[e, layer + c] = 0
+            for r in range(height):
+                integral[e, (r + 1) * stride] = 0
+                integral[e, layer + (r + 1) * stride] = 0
+                row = ti.math.ivec2(0, 0)
+                for c in range(width):
+                    row += cell_values(known, last_seen, e, r, c, now, stale_steps, weight)
+                    at = (r + 1) * stride + c + 1
+                    integral[e, at] = integral[e, at - stride] + row[0]
+                    integral[e, layer + at] = integral[e, layer + at - stride] + row[1]
+            for a in range(num_agents):
+                state[e, a, ASSIGNED] = 0
+            # Burgard's greedy assignment: each round, of the agents without a goal, the one whose best
+            # goal has the largest utility takes it
+            for _ in range(num_agents):
+                pick = -1
+                pick_goal = NO_CELL
+                pick_u = 0
+                for a in range(num_agents):
+                    if not state[e, a, ASSIGNED]:
+                        res = best_goal(known, dist, queue, integral, state, e, a, state[e, a, REACHED],
+                                        state[e, a, GOAL], radius, cost, hysteresis_milli, rank_milli)
+                        if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
+                            # boxed in by teammates (a one-cell corridor): plan through them, they will move
+                            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+                            bres = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, 0)
+                            state[e, a, REACHED] = bres[0]
+                            state[e, a, THROUGH] = 1
+                            res = best_goal(known, dist, queue, integral, state, e, a, bres[0], state[e, a, GOAL],
+                                            radius, cost, hysteresis_milli, rank_milli)
+                        if pick < 0 or (res[0] >= 0 and (pick_goal < 0 or res[1] > pick_u)):
+                            pick = a
+                            pick_goal = res[0]
+                            pick_u = res[1]
+                state[e, pick, GOAL] = pick_goal
+                state[e, pick, ASSIGNED] = 1
+            for a in range(num_agents):
+                src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+                act = first_step(dist, e, a, width, height, src, state[e, a, GOAL])
+                if act < 0:
+                    act = random_action(seed, episode[e], now, a)
+                actions[e, a] = act

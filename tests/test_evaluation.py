@@ -1,0 +1,177 @@
+"""evaluate.py and hmasar_ti.evaluation: metrics, batch-size independence, the error cases, outputs."""
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import ROOT, make_cfg
+
+import evaluate as evaluate_script
+from hmasar_ti import load_maps, save_maps
+from hmasar_ti.evaluation import (EvaluationError, compute_metrics, evaluate, resolve_maps, run_config,
+                                  run_episodes)
+from hmasar_ti.maps import MapError
+from hmasar_ti.policies import Policy, PolicyError, make_policy, register_learned_loader
+import hmasar_ti.policies as policies
+
+SMALL = ["eval.maps=generated:6:5", "eval.episodes=6", "eval.max_steps=40", "eval.scenarios=[alpha]",
+         "eval.agents=[2]"]
+
+
+@pytest.fixture(scope="module")
+def maps():
+    return load_maps("generated:6:5")
+
+
+def test_metrics_against_a_hand_computed_example():
+    m = compute_metrics([10, 250, 40], [6, 3, 6], [True, False, True])
+    assert m["SR"] == pytest.approx(200 / 3)
+    assert m["ASC"] == pytest.approx(100.0)
+    assert m["VSC"] == pytest.approx((90 ** 2 + 150 ** 2 + 60 ** 2) / 3)   # population variance: 11400
+    assert m["AFT"] == pytest.approx(5.0)
+    assert m["VFT"] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("name,hybrid,scenario", [("random", False, "alpha"), ("frontier", False, "beta"),
+                                                  ("rescue", False, "alpha"), ("coordinated", False, "beta"),
+                                                  ("frontier", True, "alpha")])
+def test_results_do_not_depend_on_the_batch_size(maps, name, hybrid, scenario):
+    out = []
+    for num_envs in (6, 4, 1):
+        cfg = make_cfg(*SMALL, f"eval.num_envs={num_envs}", "env.beta_spawn=0.3")
+        run_cfg = run_config(cfg, scenario, 2)
+        res = run_episodes(run_cfg, maps, make_policy(name, run_cfg, hybrid=hybrid), name, record=6)
+        out.append(res)
+    ref = out[0]
+    assert ref.found.sum() > 0   # something happened
+    for res in out[1:]:
+        assert (res.steps == ref.steps).all() and (res.found == ref.found).all()
+        assert torch.equal(res.actions, ref.actions)   # the very same actions, step by step
+
+
+def test_evaluation_forces_forbid_and_the_step_limit(maps):
+    cfg = make_cfg(*SMALL, "env.collision=reset", "env.max_steps=7")
+    run_cfg = run_config(cfg, "beta", 3)
+    assert run_cfg.env.collision == "forbid" and run_cfg.env.max_steps == 40 and run_cfg.env.num_agents == 3
+    res = run_episodes(run_cfg, maps, make_policy("random", run_cfg), "random")
+    assert res.steps.max() == 40 and res.agents == 3
+
+
+def test_unknown_policy_and_missing_checkpoint_are_errors(maps, tmp_path):
+    cfg = make_cfg(*SMALL)
+    with pytest.raises(PolicyError, match="unknown policy 'frontierr'"):
+        evaluate(cfg, ["frontier", "frontierr"], progress=False, maps=maps)
+    with pytest.raises(PolicyError, match="missing.pt.*does not exist"):
+        evaluate(cfg, ["hct"], checkpoint=str(tmp_path / "missing.pt"), progress=False, maps=maps)
+
+
+def test_no_trainer_installed_is_a_clear_error(maps, tmp_path, monkeypatch):
+    import hmasar_ti.checkpoint  # noqa: F401  (imported first, so that it cannot re-register)
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"")
+    monkeypatch.setitem(policies._LEARNED_LOADER, "fn", None)
+    with pytest.raises(PolicyError, match="no trainer is installed"):
+        evaluate(make_cfg(*SMALL), ["hct"], checkpoint=str(ckpt), progress=False, maps=maps)
+
+
+class FixedLearned(Policy):
+    learned = True
+
+    def act(self, env):
+        self.actions.fill_(1)
+        return self.actions
+
+
+def test_checkpoint_for_another_agent_count_is_an_error_and_learned_policies_get_the_hybrid(maps, tmp_path,
+                                                                                          monkeypatch):
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"")
+
+    def loader(name, path, cfg):
+        p = FixedLearned(cfg)
+        p.name, p.num_agents = name, 3
+        return p
+
+    monkeypatch.setitem(policies._LEARNED_LOADER, "fn", None)
+    register_learned_loader(loader)
+    with pytest.raises(PolicyError, match="trained for 3 agents.*has 2"):
+        evaluate(make_cfg(*SMALL), ["hct"], checkpoint=str(ckpt), progress=False, maps=maps)
+    res = evaluate(make_cfg(*SMALL, "eval.agents=[3]"), ["hct"], checkpoint=str(ckpt), progress=False, maps=maps)
+    assert res[0].policy == "hct+hybrid"
+    res = evaluate(make_cfg(*SMALL, "eval.agents=[3]"), ["hct"], checkpoint=str(ckpt), hybrid=False,
+                   progress=False, maps=maps)
+    assert res[0].policy == "hct"
+
+
+def test_map_set_errors(tmp_path):
+    few = load_maps("generated:3:2")
+    path = tmp_path / "few.npz"
+    save_maps(path, few)
+    with pytest.raises(EvaluationError, match="eval.episodes = 6 is larger than the 3 maps.*cycle_maps"):
+        evaluate(make_cfg(*SMALL, f"eval.maps={path}"), ["random"], progress=False)
+    res = evaluate(make_cfg(*SMALL, f"eval.maps={path}", "eval.cycle_maps=true"), ["random"], progress=False)
+    assert res[0].episodes == 6
+    with pytest.raises(MapError, match="selects no map"):
+        evaluate(make_cfg(*SMALL, f"eval.maps={path}:2:2"), ["random"], progress=False)
+
+
+def test_relative_and_absent_map_files(tmp_path, monkeypatch):
+    notices = []
+    cfg = make_cfg("eval.maps=no/such/file.npz:0:10", "eval.fallback_maps=generated:4:9")
+    got = resolve_maps(cfg, notice=notices.append)
+    assert len(got) == 4 and got.source == "generated:4:9"
+    assert "absent" in notices[0] and "generated:4:9" in notices[0]
+    with pytest.raises(EvaluationError, match="does not exist"):
+        resolve_maps(make_cfg("eval.maps=no/such/file.npz", "eval.fallback_maps="))
+    # a relative path is taken from the repo root, whatever the working directory
+    save_maps(tmp_path / "three.npz", load_maps("generated:3:2"))
+    monkeypatch.chdir(tmp_path.parent)
+    got = resolve_maps(make_cfg(f"eval.maps={tmp_path.name}/three.npz:1:3"), root=tmp_path.parent,
+                       notice=notices.append)
+    assert len(got) == 2 and len(notices) == 1
+
+
+def test_command_line_writes_the_table_json_plots_and_renders(tmp_path, capsys):
+    out = tmp_path / "res.json"
+    rc = evaluate_script.main(["--policy", "frontier,coordinated", "--out", str(out), "--render", "1",
+                               "--no-progress", *SMALL[:3], "eval.scenarios=[alpha,beta]", "eval.agents=[2,3]",
+                               "eval.episodes=2", "device=cpu"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "Scenario alpha: 2 agents" in text and "Scenario beta: 3 agents" in text and "SR (%)" in text
+    data = json.loads(out.read_text())
+    rows = data["results"]
+    assert len(rows) == 2 * 2 * 2
+    for row in rows:
+        assert {"policy", "scenario", "agents", "episodes", "SR", "ASC", "VSC", "AFT", "VFT"} <= set(row)
+        assert row["episodes"] == 2 and len(row["episode_steps"]) == 2
+        ref = compute_metrics(row["episode_steps"], row["episode_found"],
+                              [f == 6 for f in row["episode_found"]])
+        assert row["ASC"] == pytest.approx(ref["ASC"]) and row["VFT"] == pytest.approx(ref["VFT"])
+    assert (tmp_path / "res_alpha_agents.png").is_file() and (tmp_path / "res_beta_agents.png").is_file()
+    renders = sorted(p.name for p in (tmp_path / "res_renders").iterdir())
+    assert "coordinated_beta_3a_ep0000.gif" in renders and "frontier_alpha_2a_ep0000.png" in renders
+    assert len(renders) == 2 * 2 * 2 * 2
+    from PIL import Image
+    with Image.open(tmp_path / "res_renders" / "frontier_alpha_2a_ep0000.gif") as gif:
+        assert gif.n_frames >= min(rows[0]["episode_steps"][0], 40)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_command_line_errors_exit_with_a_message(capsys, tmp_path):
+    assert evaluate_script.main(["--policy", "nope", "--no-progress", *SMALL]) == 2
+    assert "unknown policy 'nope'" in capsys.readouterr().err
+    assert evaluate_script.main(["--policy", "random", "--no-progress", "eval.agentz=[2]"]) == 2
+    assert "unknown config key 'eval.agentz'" in capsys.readouterr().err
+    assert evaluate_script.main(["--policy", "hct", "--checkpoint", str(tmp_path / "x.pt"), "--no-progress",
+                                 *SMALL]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_eval_yaml_holds_the_papers_protocol():
+    from hmasar_ti import load_config
+    cfg = load_config(ROOT / "configs" / "eval.yaml")
+    ev = cfg.eval
+    assert (ev.episodes, ev.max_steps, ev.scenarios, ev.agents) == (250, 250, ["alpha", "beta"], [2])
+    assert ev.maps.endswith("dungeon_train.npz:5413:5663")
+    assert np.isclose(cfg.hybrid.repeat_count, 3) and cfg.hybrid.window == 10

@@ -1,0 +1,193 @@
+"""The trainer: short HCT and MAPPO runs must beat random play, a resumed run equals an
+uninterrupted one, checkpoints are atomic and refuse configs they do not fit."""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import make_cfg, mapset
+from hmasar_ti.checkpoint import CheckpointError, load_checkpoint, load_learned, save_checkpoint
+from hmasar_ti.env import SearchEnv
+from hmasar_ti.policies import LearnedPolicy, PolicyError, make_policy
+from hmasar_ti.trainer import Trainer
+
+torch.set_num_threads(1)
+
+
+def room_maps(count: int, seed: int, size: int = 20, inner: int = 16, segments: int = 6):
+    """An inner x inner open room (walled, padded into size x size) with short wall segments.
+
+    Segments are 3 cells long inside a room whose every row and column stays mostly open, so the
+    free region stays connected."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        w = np.ones((size, size), np.uint8)
+        w[1:inner + 1, 1:inner + 1] = 0
+        for _ in range(segments):
+            r, c = rng.integers(3, inner - 1, 2)
+            if rng.random() < 0.5:
+                w[r, c:c + 3] = 1
+            else:
+                w[r:r + 3, c] = 1
+        out.append(w)
+    return mapset(*out)
+
+
+def success_rate(cfg, maps, policy, episodes: int = 128, seed: int = 999) -> float:
+    """Share of the first `episodes` episodes (one per environment, env.max_steps steps) that find every target."""
+    env = SearchEnv(cfg, maps, episodes, seed=seed, device="cpu")
+    env.reset()
+    policy.reset(env)
+    finished = torch.zeros(episodes, dtype=torch.bool)
+    success = torch.zeros(episodes, dtype=torch.bool)
+    for _ in range(cfg.env.max_steps):
+        _, _, done, info = env.step(policy.act(env))
+        success |= done & ~finished & info.episode_success
+        finished |= done
+    assert bool(finished.all())
+    return float(success.float().mean())
+
+
+def small_cfg(algo: str, *extra: str):
+    """20x20 maps, 2 agents, 1 target, 30-step episodes; the algorithm's own config file."""
+    from hmasar_ti.config import CONFIG_DIR
+    from hmasar_ti import load_config
+    return load_config(CONFIG_DIR / f"{algo}.yaml",
+                       ["device=cpu", "env.map_size=20", "env.num_targets=1", "env.max_steps=30",
+                        "train.num_envs=32", "algo.rollout_steps=16", "train.progress=false",
+                        "train.checkpoint_every=1000", "train.plot_every=1000",
+                        "curriculum.e_min=10", "curriculum.e_max=30", "curriculum.patience=3", *extra])
+
+
+@pytest.mark.parametrize("algo", ["hct", "mappo"])
+def test_short_run_beats_random_play(algo, tmp_path):
+    cfg = small_cfg(algo, "train.total_steps=20480", "curriculum.patience=6")  # 40 iterations of 32 x 16 steps
+    trainer = Trainer(cfg, tmp_path, maps=room_maps(64, 0))
+    trainer.run()
+    if algo == "hct":
+        assert trainer.curriculum.e > 10  # the curriculum moved
+        assert trainer.iteration == 40 or trainer.curriculum.finished
+    else:
+        assert trainer.iteration == 40
+    eval_maps = room_maps(64, 1)  # maps never trained on
+    policy = load_learned(algo, tmp_path / "last.pt", cfg)
+    learned = success_rate(cfg, eval_maps, policy)
+    rand = success_rate(cfg, eval_maps, make_policy("random", cfg))
+    print(f"{algo}: learned {learned:.3f} vs random {rand:.3f}")
+    assert learned >= rand + 0.12, (learned, rand)
+
+
+def tiny_cfg(algo: str, *extra: str):
+    return small_cfg(algo, "train.num_envs=8", "algo.rollout_steps=8", "algo.num_minibatches=2",
+                     "algo.ppo_epochs=2", "curriculum.patience=1", "algo.learning_starts=32",
+                     "algo.batch_size=16", "algo.updates_per_iteration=2", "algo.buffer_size=200", *extra)
+
+
+def _params(trainer) -> torch.Tensor:
+    return trainer.algo.parameters_vector()
+
+
+@pytest.mark.parametrize("algo", ["hct", "masac"])
+def test_resumed_run_equals_uninterrupted(algo, tmp_path):
+    maps = room_maps(8, 2)
+    k = 6
+    straight = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}"), tmp_path / "a", maps=maps)
+    straight.run()
+    half = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}"), tmp_path / "b", maps=maps)
+    half.run()
+    assert half.iteration == k // 2
+    resumed = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}"), tmp_path / "b", maps=maps, resume=True)
+    assert resumed.iteration == k // 2
+    resumed.run()
+    assert resumed.iteration == straight.iteration == k
+    assert torch.equal(_params(straight), _params(resumed))
+    assert straight.curriculum.state_dict() == resumed.curriculum.state_dict()
+    assert torch.equal(straight.env.obs, resumed.env.obs)
+    assert torch.equal(straight.env.episode, resumed.env.episode)
+    # the metrics agree row by row on everything but timings
+    def rows(path):
+        with open(path / "metrics.csv") as f:
+            return [{k: v for k, v in r.items() if not k.endswith("_s") and k != "steps_per_s"}
+                    for r in csv.DictReader(f)]
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+    assert len(rows(tmp_path / "a")) == k
+    # a different seed gives a different run (the comparison above can fail)
+    other = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}", "train.seed=5"), tmp_path / "c", maps=maps)
+    other.run()
+    assert not torch.equal(_params(other), _params(half))
+
+
+def test_checkpoint_records_config_and_rejects_mismatch(tmp_path):
+    cfg = tiny_cfg("hct", "train.total_steps=64")
+    trainer = Trainer(cfg, tmp_path, maps=room_maps(4, 3))
+    trainer.run()
+    ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert ckpt["config"] == cfg.to_dict() and ckpt["algo"] == "hct" and ckpt["kind"] == "train"
+    assert isinstance(load_learned("hct", tmp_path, cfg), LearnedPolicy)  # a run folder works too
+    with pytest.raises(CheckpointError, match="agent count.*num_agents=2.*num_agents=3"):
+        load_learned("hct", tmp_path / "last.pt", make_cfg("env.num_agents=3", "env.map_size=20"))
+    with pytest.raises(CheckpointError, match=r"observation size.*map_size=20.*map_size=60"):
+        load_learned("hct", tmp_path / "last.pt", make_cfg())
+    with pytest.raises(CheckpointError, match="trained with algo 'hct'.*--policy hct"):
+        load_learned("mappo", tmp_path / "last.pt", cfg)
+    # the policy refuses an env of another shape even when loaded for a matching config
+    policy = load_learned("hct", tmp_path / "last.pt", cfg)
+    env3 = SearchEnv(make_cfg("env.num_agents=3", "env.map_size=20", "env.num_targets=1"), room_maps(2, 4), 2)
+    with pytest.raises(PolicyError, match="trained for 2 agents"):
+        policy.reset(env3)
+    # and evaluation's make_policy goes through the registered loader
+    assert make_policy("hct", cfg, tmp_path / "last.pt", hybrid=False).learned
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
+    path = tmp_path / "c.pt"
+    save_checkpoint(path, {"kind": "model", "value": 1})
+
+    def broken_save(obj, f, *a, **k):
+        f.write(b"half a file")
+        raise KeyboardInterrupt  # killed mid-write
+
+    monkeypatch.setattr(torch, "save", broken_save)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(path, {"kind": "model", "value": 2})
+    monkeypatch.undo()
+    assert load_checkpoint(path)["value"] == 1  # the old file is intact
+
+
+def test_learned_policy_is_batch_size_independent(tmp_path):
+    cfg = tiny_cfg("hct", "train.total_steps=64")
+    Trainer(cfg, tmp_path, maps=room_maps(4, 3)).run()
+    policy = load_learned("hct", tmp_path / "last.pt", cfg)
+    maps = room_maps(6, 5)
+    env_cfg = make_cfg("env.map_size=20", "env.num_targets=6")  # no episode ends within the 12 steps
+    first = []
+    for num_envs in (6, 2):
+        env = SearchEnv(env_cfg, maps, num_envs, seed=3, device="cpu")
+        env.reset()
+        policy.reset(env)
+        seq = []
+        for _ in range(12):
+            a = policy.act(env)
+            seq.append(a[:2].clone())  # episodes 0 and 1 run in envs 0 and 1 either way
+            env.step(a)
+        first.append(torch.stack(seq))
+    assert torch.equal(first[0], first[1])
+
+
+def test_missing_map_file_falls_back_to_generated_maps(capsys):
+    from hmasar_ti.trainer import _maps_for
+    cfg = make_cfg("maps.source=../no/such/maps.npz:0:10", "train.fallback_maps=generated:3:0")
+    maps = _maps_for(cfg)
+    assert len(maps) == 3 and "absent" in capsys.readouterr().err
+    from hmasar_ti.maps import MapError
+    with pytest.raises(MapError):
+        _maps_for(make_cfg("maps.source=../no/such/maps.npz", "train.fallback_maps="))
