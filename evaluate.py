@@ -6,7 +6,7 @@ paper's Tables I and II (SR, ASC, VSC, AFT, VFT), and with --out writes the resu
 several team sizes it also plots SR and ASC against the number of agents (Figs. 8 and 9). See
 hmasar_ti/evaluation.py for the loop and hmasar_ti/policies.py for the policies.
 
---robot [NAME] (a profile of configs/robots/, default robot.profile) adds per policy a robot-level
+--robot NAME (a profile of configs/robots/ or a profile YAML) adds per policy a robot-level
 table: the share of feasible steps, the mission time in seconds (minimal step durations, and at the
 fixed robot.step_period_s), turns and the largest end-pose error of the replay (kernels/unicycle.py).
 --export DIR writes, for the first K episodes (--export-episodes K, else --render K, else 1), each
@@ -52,9 +52,9 @@ def main(argv=None) -> int:
     p.add_argument("--render", type=int, default=0, metavar="K",
                    help="save a GIF and a final-frame PNG of the first K episodes of every run")
     p.add_argument("--render-dir", help="folder of the renders (default: <out stem>_renders or renders/)")
-    p.add_argument("--robot", nargs="?", const=True, default=None, metavar="NAME",
-                   help="robot-level feasibility with this profile (configs/robots/NAME.yaml or a YAML path; "
-                        "no NAME: robot.profile of the config); cell size and step period from robot.*")
+    p.add_argument("--robot", metavar="NAME",
+                   help="robot-level feasibility with this profile (configs/robots/NAME.yaml, e.g. "
+                        "turtlebot3_burger, or a profile YAML path); cell size and step period from robot.*")
     p.add_argument("--export", metavar="DIR",
                    help="write the timed trajectories (CSV) and ROS maps (.yaml + .pgm) of the first episodes")
     p.add_argument("--export-episodes", type=int, metavar="K",

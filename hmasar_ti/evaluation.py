@@ -17,9 +17,10 @@ population variance of targets found.
 Robot level (`evaluate(..., robot=NAME)`, `evaluate.py --robot NAME`): every env step also goes
 through one `RobotTracker.update` launch (kernels/unicycle.py) with the positions before and after
 the step's moves. Those come from the step itself, not from the position ring: prev = agent_pos
-before `env.step`, new = prev + the action's move where the agent was not blocked (info.collided),
-which is the finished episode's true last position even where the auto-reset has already moved
-the agents to the next episode's start (so the last move counts and the reset jump never does).
+before `env.step`, new = prev + the action's move where the agent was not blocked (info.collided;
+one launch of kernels.unicycle.moved_cells), which is the finished episode's true last position
+even where the auto-reset has already moved the agents to the next episode's start (so the last
+move counts and the reset jump never does).
 The finished episode's tallies are kept per episode index (`RobotTracker(num_episodes=...)`), so
 the robot numbers (`summarize_episodes`: feasible share, mission time at the minimal step durations
 and at the fixed step period, turns, end-pose errors) do not depend on eval.num_envs either.
@@ -55,7 +56,6 @@ METRICS = ("SR", "ASC", "VSC", "AFT", "VFT")
 # robot numbers copied to the top level of a JSON results entry (all of them are under "robot")
 ROBOT_KEYS = ("feasible_share", "feasible_share_moves", "team_feasible_share", "mission_time_s",
               "mission_time_period_s", "turns", "u_turns", "max_pose_error_m", "max_heading_error_rad")
-MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int32)  # action -> (d_row, d_col)
 
 
 class EvaluationError(ValueError):
@@ -145,7 +145,7 @@ class RunResult:
     wall_s: float
     actions: torch.Tensor | None = None     # (render, max_steps, N) actions of the first episodes, for rendering
     metrics: dict = field(default_factory=dict)
-    positions: torch.Tensor | None = None   # (record, max_steps + 1, N, 2) int32 cells of the first episodes, for export
+    positions: torch.Tensor | None = None   # (record, max_steps + 1, N, 2) int32 cells of the first episodes
     robot: dict | None = None               # robot-level numbers (robot.summarize_episodes) with --robot
 
     def row(self, extra: dict | None = None) -> dict:
@@ -194,8 +194,10 @@ def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None
     if robot is not None:
         from .robot import RobotTracker
         tracker = RobotTracker(robot, num_envs, env.num_agents, dev, num_episodes=episodes)
-    moves = MOVES.to(dev)
     prev = torch.zeros_like(env.agent_pos)
+    new = torch.zeros_like(env.agent_pos)
+    if tracker is not None or log is not None:
+        from kernels.unicycle import moved_cells
     finished = 0
     limit = (math.ceil(episodes / num_envs) + 1) * max_steps + 1
     for _ in range(limit):
@@ -212,7 +214,7 @@ def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None
         _, _, done, info = env.step(actions)
         if tracker is not None or log is not None:
             # the cells after the moves, before any auto-reset: a blocked agent stays where it was
-            new = torch.where(info.collided.unsqueeze(-1), prev, prev + moves[actions.long()])
+            moved_cells(prev, actions, info.collided, new)
             if tracker is not None:
                 tracker.update(prev, new, done, info.episode_index)
             if log is not None:

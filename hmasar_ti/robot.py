@@ -463,6 +463,8 @@ def summarize_episodes(ep_acc: np.ndarray, ep_team: np.ndarray, profile: RobotPr
         "robot": p.name,
         "step_period_s": p.step_period_s,
         "cell_size_m": p.cell_size_m,
+        "episodes": count,
+        "agent_steps": int(steps),
         "feasible_share": share(float(agent_sum[:, _A["feasible"]].sum()), steps),
         "feasible_share_moves": share(float(agent_sum[:, _A["feasible_moves"]].sum()), moves),
         "team_feasible_share": share(float(team[:, _T["feasible"]].sum()), team_steps),

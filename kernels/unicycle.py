@@ -75,7 +75,9 @@ would need this).
 
 Kernels
 -------
-`unicycle_step_kernel(prev_pos, new_pos, heading, limits, out)` and, for `robot.RobotTracker`,
+`moved_cells_kernel(prev_pos, actions, blocked, new_pos)` (the evaluator's cells after a step's moves,
+before the auto-reset), `unicycle_step_kernel(prev_pos, new_pos, heading, limits, out)` and, for
+`robot.RobotTracker`,
 `unicycle_track_kernel(prev_pos, new_pos, heading, done, limits, out, acc, team, episode, ep_acc,
 ep_team, initial_heading)` which also folds each step into per-episode accumulators and, for
 environments marked done, copies the finished episode's tallies into row episode[e] of ep_acc
@@ -378,6 +380,28 @@ def unicycle_track_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
                 team[e, ch] = 0.0
 
 
+@ti.kernel
+def moved_cells_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
+                       actions: ti.types.ndarray(dtype=ti.i32, ndim=2),
+                       blocked: ti.types.ndarray(dtype=ti.u8, ndim=2),
+                       new_pos: ti.types.ndarray(dtype=ti.i32, ndim=3)):
+    for e, n in ti.ndrange(prev_pos.shape[0], prev_pos.shape[1]):
+        a = actions[e, n]
+        dr = 0
+        dc = 0
+        if blocked[e, n] == 0:
+            if a == 0:
+                dr = -1
+            elif a == 1:
+                dr = 1
+            elif a == 2:
+                dc = -1
+            elif a == 3:
+                dc = 1
+        new_pos[e, n, 0] = prev_pos[e, n, 0] + dr
+        new_pos[e, n, 1] = prev_pos[e, n, 1] + dc
+
+
 # ---------------------------------------------------------------- Python entry points
 def _i32(t: torch.Tensor) -> torch.Tensor:
     return t if t.dtype == torch.int32 and t.is_contiguous() else t.to(torch.int32).contiguous()
@@ -402,4 +426,17 @@ def unicycle_step(prev_pos: torch.Tensor, new_pos: torch.Tensor, heading: torch.
     if out is None:
         out = torch.empty((E, N, NUM_OUT), dtype=torch.float32, device=heading.device)
     unicycle_step_kernel(_i32(prev_pos), _i32(new_pos), heading, limits, out)
+    return out
+
+
+def moved_cells(prev_pos: torch.Tensor, actions: torch.Tensor, blocked: torch.Tensor,
+                out: torch.Tensor | None = None) -> torch.Tensor:
+    """The cells after an env step's moves, before any auto-reset, in one launch: prev_pos (E, N, 2)
+    int32 plus the move of `actions` (E, N; 0 up, 1 down, 2 left, 3 right) where `blocked` (E, N,
+    bool/uint8: the step's StepInfo.collided) is 0; a blocked agent stays. Returns out (E, N, 2) int32."""
+    if out is None:
+        out = torch.empty_like(_i32(prev_pos))
+    b = blocked.contiguous()
+    b = b.view(torch.uint8) if b.dtype == torch.bool else b.to(torch.uint8)
+    moved_cells_kernel(_i32(prev_pos), _i32(actions), b, out)
     return out
