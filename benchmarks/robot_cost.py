@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -31,20 +30,13 @@ from hmasar_ti.evaluation import robot_profile  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.robot import RobotTracker  # noqa: E402
+from sim_throughput import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 
 
 def median_ms(fn, repeats: int, inner: int, sync) -> float:
-    times = []
-    for _ in range(repeats):
-        sync()
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        sync()
-        times.append((time.perf_counter() - t0) / inner * 1e3)
-    return statistics.median(times)
+    return median_time(fn, repeats, inner, sync) * 1e3
 
 
 def main() -> None:

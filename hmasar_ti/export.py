@@ -28,12 +28,11 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write_text
 from .maps import save_ros_map
 from .robot import TRAJECTORY_COLUMNS, RobotError, RobotProfile, cell_centre, trajectory_rows
 
@@ -47,28 +46,6 @@ def check_timing(timing: str) -> str:
     if timing not in TIMINGS:
         raise RobotError(f"export timing {timing!r} is not one of {', '.join(TIMINGS)}")
     return timing
-
-
-def _readable(path: Path) -> None:
-    """mkstemp creates files 0600: give the exported files the usual mode (0666 less the umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="\n") as f:
-            f.write(text)
-        _readable(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def trajectory_csv(rows: np.ndarray) -> str:
@@ -113,13 +90,11 @@ def export_episodes(run_cfg, maps, result, count: int, out_dir: Path, profile: R
         grid = episode_map(maps, i, size)
         stem = f"{tag}_ep{i:04d}"
         yaml_path = save_ros_map(out_dir / f"{stem}_map.yaml", grid, profile.cell_size_m)
-        for f in (yaml_path, yaml_path.with_suffix(".pgm")):
-            _readable(f)
-            written.append(f)
+        written += [yaml_path, yaml_path.with_suffix(".pgm")]
         for j in range(path.shape[1]):
             rows = trajectory_rows(path[:, j], size, profile, INITIAL_HEADING, timing=timing)
             csv = out_dir / f"{stem}_agent{j}.csv"
-            _atomic_text(csv, trajectory_csv(rows))
+            atomic_write_text(csv, trajectory_csv(rows))
             written.append(csv)
         meta = {
             "policy": result.policy, "scenario": result.scenario, "agents": result.agents, "episode": i,
@@ -132,7 +107,7 @@ def export_episodes(run_cfg, maps, result, count: int, out_dir: Path, profile: R
             "cells": [path[:, j].tolist() for j in range(path.shape[1])],
         }
         meta_path = out_dir / f"{stem}_meta.json"
-        _atomic_text(meta_path, json.dumps(meta) + "\n")
+        atomic_write_text(meta_path, json.dumps(meta) + "\n")
         written.append(meta_path)
     return written
 

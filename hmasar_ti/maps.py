@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .atomic import atomic_write
 from .mapgen import generate_maps
 
 __all__ = ["MapSet", "MapError", "load_maps", "save_maps", "save_ros_map", "generate_maps"]
@@ -342,22 +342,7 @@ def save_maps(path: str | os.PathLike, maps: MapSet) -> None:
     }
     if maps.start is not None:
         arrays["start"] = np.asarray(maps.start, dtype=np.int16)
-    _atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
-
-
-def _atomic_write(path: Path, write) -> None:
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
 
 # --------------------------------------------------------------- PNG folder
@@ -557,8 +542,8 @@ def save_ros_map(yaml_path: str | os.PathLike, walls: np.ndarray, resolution: fl
             f"negate: 0\n"
             f"occupied_thresh: 0.65\n"
             f"free_thresh: 0.196\n")
-    _atomic_write(pgm, lambda f: Image.fromarray(img, mode="L").save(f, format="PPM"))
-    _atomic_write(yaml_path, lambda f: f.write(text.encode()))
+    atomic_write(pgm, lambda f: Image.fromarray(img, mode="L").save(f, format="PPM"))
+    atomic_write(yaml_path, lambda f: f.write(text.encode()))
     return yaml_path
 
 
