@@ -80,7 +80,7 @@ def main() -> None:
         mb = env.obs.numel() * 4 / 1e6
         print(f"| {num_envs} | {step_s * 1e3:.2f} | {num_envs * args.agents / step_s:,.0f} | {mb:.1f} | "
               f"{bound_s * 1e3:.2f} | {bound_s / step_s:.1%} |", flush=True)
-        del env, target
+        env = target = None  # free this size before the next
 
 
 if __name__ == "__main__":
