@@ -311,9 +311,10 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
 
 def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | None):
     from .policies import POLICIES
-    if checkpoint is None and name not in POLICIES:  # learned policy, no --checkpoint: the shipped model (trainer)
+    if checkpoint is None and name not in POLICIES:  # learned policy, no --checkpoint: the shipped model
         from .checkpoint import default_model_path
-        checkpoint = str(default_model_path(name, run_cfg)) if default_model_path(name, run_cfg).is_file() else None
+        shipped = default_model_path(name, run_cfg)
+        checkpoint = str(shipped) if shipped.is_file() else None
     return make_policy(name, run_cfg, None if name in POLICIES else checkpoint, hybrid)
 
 

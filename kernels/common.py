@@ -34,6 +34,8 @@ UNKNOWN = -1
 FREE = 0
 WALL = 1
 
+NEIGHBOURS = ((-1, 0), (1, 0), (0, -1), (0, 1))  # (d_row, d_col) in the action order: up, down, left, right
+
 
 @ti.func
 def mix32(h: ti.u32) -> ti.u32:

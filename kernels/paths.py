@@ -12,10 +12,9 @@ heuristic give the same lengths; BFS is used because the planners need the whole
 """
 import taichi as ti
 
-from .common import FREE, I8_3, I32_1, I32_2, I32_3, I32_4, U8_1, U8_2
+from .common import FREE, I32_1, I32_2, I32_3, I32_4, I8_3, NEIGHBOURS, U8_1, U8_2
 from .sampling import random_action
 
-NEIGHBOURS = ((-1, 0), (1, 0), (0, -1), (0, 1))  # the action order: up, down, left, right
 
 
 @ti.func

@@ -1,8 +1,8 @@
 """Targets: placement, the random walk of Fig. 1, detection and the beta-scenario spawn (SPEC 1)."""
 import taichi as ti
 
-from .common import (FREE, I8_3, I32_1, I32_2, I32_3, STREAM_BETA_SPAWN, STREAM_TARGET_PLACE, STREAM_TARGET_WALK,
-                     U8_3, below, draw_u32, is_wall, map_of)
+from .common import (FREE, I8_3, I32_1, I32_2, I32_3, NEIGHBOURS, STREAM_BETA_SPAWN, STREAM_TARGET_PLACE,
+                     STREAM_TARGET_WALK, U8_3, below, draw_u32, is_wall, map_of)
 from .visibility import visible
 
 
@@ -14,30 +14,21 @@ def walk_targets(maps: U8_3, episode: I32_1, step: I32_1, target_pos: I32_3, see
         c = target_pos[e, k, 1]
         if r >= 0:
             m = map_of(episode[e], maps.shape[0])
-            up = 1 - is_wall(maps, m, r - 1, c)
-            down = 1 - is_wall(maps, m, r + 1, c)
-            left = 1 - is_wall(maps, m, r, c - 1)
-            right = 1 - is_wall(maps, m, r, c + 1)
-            pick = below(draw_u32(seed, episode[e], step[e], STREAM_TARGET_WALK, k, 0), 1 + up + down + left + right)
+            free = 0
+            for n in ti.static(range(4)):
+                free += 1 - is_wall(maps, m, r + NEIGHBOURS[n][0], c + NEIGHBOURS[n][1])
+            pick = below(draw_u32(seed, episode[e], step[e], STREAM_TARGET_WALK, k, 0), 1 + free)
             # pick 0 = stay, then the free neighbours in the order up, down, left, right
-            if pick > 0 and up:
-                pick -= 1
-                if pick == 0:
-                    r -= 1
-            if pick > 0 and down:
-                pick -= 1
-                if pick == 0:
-                    r += 1
-            if pick > 0 and left:
-                pick -= 1
-                if pick == 0:
-                    c -= 1
-            if pick > 0 and right:
-                pick -= 1
-                if pick == 0:
-                    c += 1
-            target_pos[e, k, 0] = r
-            target_pos[e, k, 1] = c
+            nr = r
+            nc = c
+            for n in ti.static(range(4)):
+                if pick > 0 and not is_wall(maps, m, r + NEIGHBOURS[n][0], c + NEIGHBOURS[n][1]):
+                    pick -= 1
+                    if pick == 0:
+                        nr = r + NEIGHBOURS[n][0]
+                        nc = c + NEIGHBOURS[n][1]
+            target_pos[e, k, 0] = nr
+            target_pos[e, k, 1] = nc
 
 
 @ti.func
