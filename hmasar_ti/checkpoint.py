@@ -115,11 +115,15 @@ def actors_from_checkpoint(ckpt: dict) -> tuple[list[Actor], bool]:
 
 def logits_function(actors: list[Actor], shared: bool) -> Callable[[torch.Tensor], torch.Tensor]:
     """obs (E, N, S, S) -> logits (E, N, 4) of the actor(s); moves them to the observation's device."""
+    placed = {"device": None}
+
     def logits(obs: torch.Tensor) -> torch.Tensor:
         E, N = obs.shape[:2]
         with torch.no_grad():
-            for a in actors:
-                a.to(obs.device)
+            if placed["device"] != obs.device:   # once, not every step
+                for a in actors:
+                    a.to(obs.device)
+                placed["device"] = obs.device
             if shared:
                 return actors[0](obs.flatten(0, 1)).view(E, N, NUM_ACTIONS)       # (E, N, 4)
             return torch.stack([actors[i](obs[:, i]) for i in range(N)], 1)       # (E, N, 4)

@@ -189,13 +189,15 @@ class SearchEnv:
         done = success | truncated
         collided = self.collided.bool()
         if self.collision_reset:
-            done = done | collided.any(1)
+            crashed = collided.any(1)
+            done = done | crashed
+            truncated = truncated & ~crashed   # a collision is a termination, even on the last step
         self.done.copy_(done)
-        self._ep_steps.copy_(self.step_count)
-        self._ep_found.copy_(self.found)
-        self._ep_index.copy_(self.episode)
         # one flag read (free on the CPU, one sync on CUDA) skips the reset launches in most steps
         if bool(self.done.any()):
+            self._ep_steps.copy_(self.step_count)
+            self._ep_found.copy_(self.found)
+            self._ep_index.copy_(self.episode)
             if self.final_obs is not None:
                 observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
                                               self.agent_pos, self.history, self.final_obs.view(-1), self.done,

@@ -219,13 +219,14 @@ def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None
                 tracker.update(prev, new, done, info.episode_index)
             if log is not None:
                 pos_log[ep_rows, t_rows + 1] = new[rows]
-        keep = done & (info.episode_index < episodes)
-        idx = info.episode_index[keep].long()
-        n = int(idx.numel())
+        # one read of the finished rows, then integer gathers (each boolean mask would sync again)
+        sel = (done & (info.episode_index < episodes)).nonzero().squeeze(1)
+        n = int(sel.numel())
         if n:
-            steps[idx] = info.episode_steps[keep]
-            found[idx] = info.episode_found[keep]
-            success[idx] = info.episode_success[keep]
+            idx = info.episode_index[sel].long()
+            steps[idx] = info.episode_steps[sel]
+            found[idx] = info.episode_found[sel]
+            success[idx] = info.episode_success[sel]
             finished += n
             if progress is not None:
                 progress.update(n)

@@ -56,6 +56,15 @@ def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
+
+def sample_categorical(probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """One draw per row of probs (..., K) -> (...) int64, reproducible with `generator`.
+
+    argmax(p / Exp(1)) is the exponential-race form of categorical sampling that torch.multinomial
+    uses inside; calling it directly avoids multinomial's argument checks, which read the tensor
+    back to the host (two syncs per call on CUDA)."""
+    return (probs / torch.empty_like(probs).exponential_(1, generator=generator)).argmax(-1)
+
 class MixerBlock(nn.Module):
     """Pre-norm residual MLP over the last axis: x + W2 GELU(W1 LayerNorm(x)) (MLP-Mixer)."""
 
@@ -235,8 +244,7 @@ class Actor(_MixerNet):
         if deterministic:
             actions = logits.argmax(-1)
         else:
-            # multinomial, not Categorical.sample: it takes a generator, so rollouts are reproducible
-            actions = torch.multinomial(F.softmax(logits, -1), 1, generator=generator).squeeze(-1)
+            actions = sample_categorical(F.softmax(logits, -1), generator)
         return actions, self.log_prob_from_logits(logits, actions)
 
     def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -24,12 +24,14 @@ def resolve_device(device: str | torch.device) -> torch.device:
     """Map `auto|cpu|cuda` (or a torch device) to a torch device, checking that it exists."""
     name = str(device)
     if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda"):
         if not torch.cuda.is_available():
             raise DeviceError(f"device {name!r} was asked for but torch sees no CUDA GPU on this machine; "
                               "use device=cpu or device=auto")
-        return torch.device(name)
+        dev = torch.device(name)
+        # tensors report cuda:0, and torch.device("cuda") != torch.device("cuda:0"): pin the index
+        return dev if dev.index is not None else torch.device("cuda", torch.cuda.current_device())
     if name == "cpu":
         return torch.device("cpu")
     raise DeviceError(f"device {name!r} is not one of auto, cpu, cuda")

@@ -252,7 +252,7 @@ class Trainer:
         st = ckpt["trainer"]
         self.iteration, self.env_steps, self.wall_s = int(st["iteration"]), int(st["env_steps"]), float(st["wall_s"])
         self.best_score = tuple(st["best_score"]) if st["best_score"] is not None else None
-        self.gen.set_state(st["generator"].cpu() if self.device.type == "cpu" else st["generator"])
+        self.gen.set_state(st["generator"].cpu())   # set_state takes a CPU ByteTensor, whatever the device
         self.ep_return.copy_(st["ep_return"])
         load_env_state(self.env, st["env"])
         # keep the metrics rows up to the checkpoint (a killed run may have logged past it)

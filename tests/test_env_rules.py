@@ -343,3 +343,12 @@ def test_episode_alone_equals_episode_in_a_batch():
     alone = trajectory(1, k, 0)
     assert alone == trajectory(16, 0, k)
     assert alone == trajectory(5, k - 2, 2)
+
+
+def test_a_collision_on_the_last_step_is_a_termination_not_a_truncation():
+    env = corridor_env([(1, 4)], "env.collision=reset", "env.max_steps=1")
+    _, _, done, info = act(env, UP)
+    assert bool(done[0]) and not bool(info.truncated[0])
+    env = corridor_env([(1, 4)], "env.collision=forbid", "env.max_steps=1")
+    _, _, done, info = act(env, UP)
+    assert bool(done[0]) and bool(info.truncated[0]) and int(info.episode_steps[0]) == 1

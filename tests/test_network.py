@@ -147,3 +147,16 @@ def test_from_config():
     assert actor.trunk.channels == 24 and actor.trunk.out_dim == 32
     assert actor(_observation(2)).shape == (2, 4) and critic(_observation(2)).shape == (2,)
     assert "(24, 6, 6)" in actor.describe()
+
+
+def test_sample_categorical_follows_the_probabilities_and_the_generator():
+    import torch
+
+    from hmasar_ti.network import sample_categorical
+    probs = torch.tensor([[0.1, 0.2, 0.3, 0.4]]).expand(40000, 4).contiguous()
+    freq = torch.bincount(sample_categorical(probs, torch.Generator().manual_seed(1)), minlength=4) / 40000
+    assert torch.allclose(freq, probs[0], atol=0.01)
+    a = sample_categorical(probs[:100], torch.Generator().manual_seed(5))
+    b = sample_categorical(probs[:100], torch.Generator().manual_seed(5))
+    assert torch.equal(a, b) and a.shape == (100,)
+    assert (sample_categorical(torch.tensor([[0.0, 0.0, 1.0, 0.0]]).expand(50, 4)) == 2).all()

@@ -25,7 +25,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..network import NUM_ACTIONS, Actor, MixerTrunk, layer_init
+from ..network import NUM_ACTIONS, Actor, MixerTrunk, layer_init, sample_categorical
 from . import register
 from .rollout import Rollout
 
@@ -124,8 +124,7 @@ class MASAC:
         """obs (E, N, S, S) -> actions (E, N), log-probs (E, N), zeros (E, N) (no state values)."""
         logp_all = F.log_softmax(self._logits(obs), -1)                                  # (E, N, 4)
         E, N = logp_all.shape[:2]
-        actions = torch.multinomial(logp_all.exp().view(E * N, NUM_ACTIONS), 1,
-                                    generator=self.gen).view(E, N)                       # (E, N)
+        actions = sample_categorical(logp_all.exp(), self.gen)                          # (E, N)
         logp = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)                    # (E, N)
         return actions, logp, torch.zeros_like(logp)
 
@@ -163,7 +162,7 @@ class MASAC:
         with torch.no_grad():
             logp2 = F.log_softmax(self._logits(next_obs), -1)                            # (b, N, 4)
             b, N = actions.shape
-            a2 = torch.multinomial(logp2.exp().view(b * N, NUM_ACTIONS), 1, generator=self.gen).view(b, N)
+            a2 = sample_categorical(logp2.exp(), self.gen)                               # (b, N)
             q_targ = self._q([self.q1_targ, self.q2_targ], next_obs, a2)                 # (b, N, 4)
             v2 = (logp2.exp() * (q_targ - alpha[:, None] * logp2)).sum(-1)               # (b, N)
             y = rewards + a.gamma * (1.0 - terminal)[:, None] * v2                       # (b, N)
