@@ -29,7 +29,7 @@ from hmasar_ti.evaluation import robot_profile  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.robot import RobotTracker  # noqa: E402
-from sim_throughput import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from sim_throughput import median_time, random_stepper  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 
@@ -62,13 +62,7 @@ def main() -> None:
           f"robot {profile.name} (dt {profile.control_dt_s} s), median of {args.repeats} x {args.steps} steps")
 
     # the simulator step with random actions
-    pool = [torch.randint(0, 4, (E, N), device=dev, dtype=torch.int32) for _ in range(16)]
-    k = [0]
-
-    def sim_step():
-        k[0] += 1
-        env.step(pool[k[0] % 16])
-
+    sim_step, pool = random_stepper(env, N)
     for _ in range(5):
         sim_step()
     sim_ms = median_ms(sim_step, args.repeats, args.steps, sync)

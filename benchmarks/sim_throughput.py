@@ -35,6 +35,17 @@ def median_time(fn, repeats: int, inner: int, sync) -> float:
     return statistics.median(times)
 
 
+def random_stepper(env, num_agents: int):
+    """A function that steps `env` with one of 16 pre-drawn random action tensors, in turn."""
+    pool = [torch.randint(0, 4, (env.num_envs, num_agents), device=env.device, dtype=torch.int32) for _ in range(16)]
+    counter = [0]
+
+    def one_step():
+        counter[0] += 1
+        env.step(pool[counter[0] % 16])
+    return one_step, pool
+
+
 def kernel_breakdown(env, pool, steps: int, sync) -> list[tuple[str, float, int]]:
     """Wall time per Taichi kernel inside `steps` env steps (ms per step, calls per step), found by
     wrapping the kernels that env.step looks up on the kernel modules; the rest is Python and torch."""
@@ -99,13 +110,7 @@ def main() -> None:
         env.reset()
         dev = env.device
         sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
-        pool = [torch.randint(0, 4, (num_envs, args.agents), device=dev) for _ in range(16)]
-        counter = [0]
-
-        def one_step():
-            counter[0] += 1
-            env.step(pool[counter[0] % 16])
-
+        one_step, pool = random_stepper(env, args.agents)
         for _ in range(10):
             one_step()
         step_s = median_time(one_step, args.repeats, args.steps, sync)

@@ -92,6 +92,8 @@ import math
 import taichi as ti
 import torch
 
+from .movement import action_delta
+
 # ---------------------------------------------------------------- codes and layouts
 HEADING_EAST, HEADING_NORTH, HEADING_WEST, HEADING_SOUTH = 0, 1, 2, 3
 # grid action (0 up, 1 down, 2 left, 3 right) -> heading code
@@ -386,20 +388,11 @@ def moved_cells_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
                        blocked: ti.types.ndarray(dtype=ti.u8, ndim=2),
                        new_pos: ti.types.ndarray(dtype=ti.i32, ndim=3)):
     for e, n in ti.ndrange(prev_pos.shape[0], prev_pos.shape[1]):
-        a = actions[e, n]
-        dr = 0
-        dc = 0
+        d = ti.math.ivec2(0, 0)
         if blocked[e, n] == 0:
-            if a == 0:
-                dr = -1
-            elif a == 1:
-                dr = 1
-            elif a == 2:
-                dc = -1
-            elif a == 3:
-                dc = 1
-        new_pos[e, n, 0] = prev_pos[e, n, 0] + dr
-        new_pos[e, n, 1] = prev_pos[e, n, 1] + dc
+            d = action_delta(actions[e, n])   # the movement kernel's own action table
+        new_pos[e, n, 0] = prev_pos[e, n, 0] + d[0]
+        new_pos[e, n, 1] = prev_pos[e, n, 1] + d[1]
 
 
 # ---------------------------------------------------------------- Python entry points
