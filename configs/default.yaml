@@ -48,7 +48,11 @@ algo:
   critic_lr: 5.0e-4       # Adam learning rate of the critic
   adam_eps: 1.0e-5        # Adam epsilon
   ppo_epochs: 5           # passes over the rollout per agent update
-  num_minibatches: 1      # minibatches per pass (1 = the whole rollout at once)
+  num_minibatches: 1      # minibatches per pass (1 = the whole rollout at once); used only when minibatch_size is 0
+  minibatch_size: 512     # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); every no-grad pass runs in chunks of it; 0 = num_minibatches equal parts. 512: fastest per sample in bf16 on the 2-core dev box (benchmarks/RESULTS.md)
+  critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
+  batched_act: auto       # on: the N actors act in one grouped pass (network.stacked_logits) | off: a loop of N calls | auto: on for CUDA, off on the CPU, where the grouped convolutions measured slower
+  init_from: ""           # warm start: a checkpoint (train or model) whose actors (one may initialise all N) and critic start this run; optimisers fresh; "" = random init
   normalize_advantages: true  # normalise A_pi over the rollout before eq. 10
   share_actor: false      # true: one actor for all agents (MAPPO-style) | false: one per agent (HAPPO/HCT)
   sequential: true        # true: agents update one after another with the eq. 10 factor | false: all at once, factor 1
@@ -56,6 +60,15 @@ algo:
   rollout_steps: 32       # environment steps per environment collected per iteration
   value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
   team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
+  # imitate only (DAgger warm start, hmasar_ti/algorithms/imitate.py)
+  teacher: coordinated    # the planner imitated (any registered planner name)
+  teacher_decay: 20       # iterations over which the teacher's share of the acting decays linearly from 1 to teacher_floor
+  teacher_floor: 0.0      # the teacher's share once the decay is over
+  imitation_target: path  # path: -log of the probability mass on every move that starts a shortest path to the teacher's goal | action: cross-entropy on the teacher's one action
+  imitation_epochs: 2     # gradient steps per iteration = imitation_epochs x rollout samples / minibatch_size, drawn from the buffer
+  imitation_buffer: 0     # ring buffer of labelled states, in environment steps (uint8-coded: 3,600 bytes per agent at 60x60); 0 = the rollout alone
+  probe_envs: 8           # environments (the first ones) in which the learner always acts alone: their episodes give the learner-alone success rate (over the last 32 iterations)
+  value_epochs: 2         # passes over each rollout of the critic's value loss (imitate); the PPO family uses ppo_epochs
   # masac only (discrete multi-agent soft actor-critic)
   buffer_size: 10000      # replay capacity in environment steps (each holds N agents' transitions), kept on the simulator's device
   replay_half: true       # store replayed observations as float16 (halves memory; tau loses ~1e-4) | false: float32
@@ -78,17 +91,22 @@ curriculum:
   enabled: true           # false: no curriculum, every episode runs to env.max_steps (baselines)
   e_min: 10               # eqs. 3-4 E_min: the first E and the step by which E grows
   e_max: 250              # eqs. 3-4 E_max: the largest E
-  patience: 100           # eq. 3: E steps up after this many iterations without a new best mean reward
+  e_start: 0              # the first E (0 = e_min, the paper's); a warm-started run (algo.init_from) may start further on
+  patience: 200           # eq. 3 / §VI: E steps up after this many counted iterations without a new best R (the paper's 200 epochs)
+  window: 128             # R of eqs. 3-4 is the mean return of the last this-many finished episodes of the current stage; an iteration counts toward patience only once the window is full
   reset_best_on_step: true  # forget the best reward when E steps up (longer episodes change its scale)
 
 train:
   name: hct               # run folder runs/<name>/
   total_steps: 20000000   # environment steps (summed over environments) after which training stops
+  max_wall_s: 0           # also stop once the run has trained this many seconds (its wall_s, summed over sessions); 0 = no limit
   num_envs: 64            # environments simulated in parallel during training
   seed: 1                 # seed of the training run (environments, network initialisation, sampling)
   log_every: 1            # iterations between rows of metrics.csv
   checkpoint_every: 50    # iterations between checkpoints in the run folder
   torch_threads: 0        # torch intra-op threads (0 = torch's default)
+  precision: auto         # auto | bf16 | fp32: autocast of the networks' forward passes (auto = bf16 where the CPU has AMX/AVX512-BF16 or the GPU supports bf16)
+  tune_allocator: true    # keep freed activation memory in glibc's heap (mallopt), avoiding page faults on every minibatch (Linux CPU only)
   progress: true          # tqdm progress bar on stderr
   plot_every: 50          # iterations between redraws of the learning-curve PNG (also at every checkpoint and the end)
   fallback_maps: "generated:1024:0"  # trained on instead (with a notice) when maps.source names a file that is absent; "" = error

@@ -20,7 +20,8 @@ algo:
   critic_lr: 5.0e-4
   adam_eps: 1.0e-5
   ppo_epochs: 5
-  num_minibatches: 1
+  minibatch_size: 512
+  critic_input: team      # one V(s) per environment on the team reward; chosen over `agent` by the learning curves in benchmarks/RESULTS.md
   normalize_advantages: true
   team_reward: false
   rollout_steps: 32
@@ -28,7 +29,7 @@ curriculum:
   enabled: true
   e_min: 10
   e_max: 250
-  patience: 100
+  patience: 200
   reset_best_on_step: true
 train:
   name: hct

@@ -97,9 +97,30 @@ def export_model(ckpt: dict, path: str | os.PathLike) -> None:
                            "policy": ckpt["policy"], "meta": ckpt.get("meta", {})})
 
 
-def default_model_path(name: str, cfg: dict) -> Path:
-    """models/<name>_<scenario>/model.pt: the shipped model for the config's scenario."""
-    return MODELS_DIR / f"{name}_{_get(cfg, 'env.scenario')}" / "model.pt"
+def model_candidates(name: str, cfg: dict, models_dir: Path | None = None) -> list[Path]:
+    """Where the shipped model for the config's scenario and team size may lie, in order:
+    models/<name>_<scenario>_<N>a/model.pt, and for 2 agents also models/<name>_<scenario>/model.pt."""
+    root = MODELS_DIR if models_dir is None else Path(models_dir)
+    scenario, agents = _get(cfg, "env.scenario"), int(_get(cfg, "env.num_agents"))
+    out = [root / f"{name}_{scenario}_{agents}a" / "model.pt"]
+    if agents == 2:
+        out.append(root / f"{name}_{scenario}" / "model.pt")
+    return out
+
+
+def default_model_path(name: str, cfg: dict, models_dir: Path | None = None) -> Path:
+    """The shipped model for the config's scenario and team size: the first of `model_candidates`
+    that exists, or the first candidate (which does not) when none does."""
+    candidates = model_candidates(name, cfg, models_dir)
+    return next((p for p in candidates if p.is_file()), candidates[0])
+
+
+def missing_model_message(name: str, cfg: dict, models_dir: Path | None = None) -> str:
+    looked = " or ".join(str(p.relative_to(p.parents[2])) if len(p.parents) > 2 else str(p)
+                         for p in model_candidates(name, cfg, models_dir))
+    return (f"no shipped model for policy {name!r} in scenario {_get(cfg, 'env.scenario')} with "
+            f"{_get(cfg, 'env.num_agents')} agents (looked for {looked}); train one (models/README.md) "
+            f"or pass --checkpoint PATH")
 
 
 # ---------------------------------------------------------------------------- evaluation policy
@@ -142,7 +163,7 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
     if path is None:
         path = default_model_path(name, cfg)
         if not path.is_file():
-            raise CheckpointError(f"no checkpoint given and no shipped model at {path}; train one with "
+            raise CheckpointError(f"{missing_model_message(name, cfg)}; train one with "
                                   f"`python train.py --config configs/{name}.yaml` and pass runs/<name>/last.pt")
     ckpt = load_checkpoint(path)
     if ckpt["algo"] != name:

@@ -277,9 +277,13 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
     if maps is None:
         maps = resolve_maps(cfg, notice=notice)
     check_workload(cfg, maps)
-    # fail fast on names and checkpoints before any simulation
+    # fail fast on names and checkpoints (a shipped model for every scenario and team size) before any simulation
+    from .policies import POLICIES
     for name in names:
-        _make(name, run_config(cfg, scenarios[0], agent_counts[0]), checkpoint, hybrid)
+        combos = [(s, n) for s in scenarios for n in agent_counts] if name not in POLICIES else [
+            (scenarios[0], agent_counts[0])]
+        for scenario, agents in combos:
+            _make(name, run_config(cfg, scenario, agents), checkpoint, hybrid)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -313,8 +317,10 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
 def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | None):
     from .policies import POLICIES
     if checkpoint is None and name not in POLICIES:  # learned policy, no --checkpoint: the shipped model
-        from .checkpoint import default_model_path
+        from .checkpoint import LEARNED_POLICIES, default_model_path, missing_model_message
         shipped = default_model_path(name, run_cfg)
+        if not shipped.is_file() and name in LEARNED_POLICIES:
+            raise PolicyError(missing_model_message(name, run_cfg))
         checkpoint = str(shipped) if shipped.is_file() else None
     return make_policy(name, run_cfg, None if name in POLICIES else checkpoint, hybrid)
 

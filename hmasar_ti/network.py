@@ -84,7 +84,7 @@ class MixerTrunk(nn.Module):
 
     def __init__(self, map_size: int = 60, conv_channels: Sequence[int] = (8, 32, 32),
                  channel_hidden: int = 64, token_hidden: int = 64, head_hidden: int = 64,
-                 mixer_blocks: int = 1):
+                 mixer_blocks: int = 1, in_channels: int = 1):
         super().__init__()
         if len(conv_channels) != len(CONV_KERNELS):
             raise ValueError(f"conv_channels needs {len(CONV_KERNELS)} entries (kernels {CONV_KERNELS}), "
@@ -97,8 +97,9 @@ class MixerTrunk(nn.Module):
         self.grid = map_size // DOWNSAMPLE            # 6 for 60x60
         self.tokens = self.grid * self.grid           # 36
         self.channels = int(conv_channels[-1])        # 32
+        self.in_channels = int(in_channels)           # 1: an agent's map; 2: the team critic's map + time plane
         layers: list[nn.Module] = []
-        c_in = 1
+        c_in = self.in_channels
         for c_out, k, s in zip(conv_channels, CONV_KERNELS, CONV_STRIDES):
             layers += [layer_init(nn.Conv2d(c_in, int(c_out), k, stride=s, padding=(k // 2 if s == 1 else 0))),
                        nn.ReLU()]
@@ -114,11 +115,12 @@ class MixerTrunk(nn.Module):
         self.out_dim = head_hidden
 
     def _as_image(self, obs: torch.Tensor) -> torch.Tensor:
-        if obs.dim() == 3:
+        if obs.dim() == 3 and self.in_channels == 1:
             obs = obs.unsqueeze(1)
-        if obs.dim() != 4 or obs.shape[1] != 1 or obs.shape[-2:] != (self.map_size, self.map_size):
-            raise ValueError(f"observation must be (B, {self.map_size}, {self.map_size}) or "
-                             f"(B, 1, {self.map_size}, {self.map_size}), got {tuple(obs.shape)}")
+        if obs.dim() != 4 or obs.shape[1] != self.in_channels or obs.shape[-2:] != (self.map_size, self.map_size):
+            single = f"(B, {self.map_size}, {self.map_size}) or " if self.in_channels == 1 else ""
+            raise ValueError(f"observation must be {single}(B, {self.in_channels}, {self.map_size}, "
+                             f"{self.map_size}), got {tuple(obs.shape)}")
         return obs.float().contiguous(memory_format=torch.channels_last)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -167,9 +169,9 @@ class _MixerNet(nn.Module):
         self.trunk = MixerTrunk(**trunk_kwargs)
 
     @classmethod
-    def from_config(cls, cfg) -> "_MixerNet":
-        """Build from a full config (`cfg.network`, `cfg.env.map_size`)."""
-        return cls(**MixerTrunk.kwargs_from_config(cfg["network"], cfg["env"]["map_size"]))
+    def from_config(cls, cfg, **overrides) -> "_MixerNet":
+        """Build from a full config (`cfg.network`, `cfg.env.map_size`); overrides e.g. in_channels=2."""
+        return cls(**{**MixerTrunk.kwargs_from_config(cfg["network"], cfg["env"]["map_size"]), **overrides})
 
     def describe(self) -> str:
         """The layer list with output shapes and parameter counts, as text (for the README)."""
@@ -187,7 +189,7 @@ def _trace_shapes(net: _MixerNet) -> list[tuple[int, ...]]:
     """Per-sample output shape after each stage of `net`, from a forward pass on one zero map."""
     t = net.trunk
     with torch.no_grad():
-        x = torch.zeros(1, 1, t.map_size, t.map_size)
+        x = torch.zeros(1, t.in_channels, t.map_size, t.map_size)
         shapes = [tuple(x.shape[1:])]
         for m in t.convs:
             x = m(x)
@@ -229,12 +231,12 @@ class Actor(_MixerNet):
 
     @staticmethod
     def log_prob_from_logits(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        # logits (B, 4), actions (B,) int -> (B,)
-        return F.log_softmax(logits, dim=-1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+        # logits (B, 4), actions (B,) int -> (B,); in fp32 whatever autocast made the logits
+        return F.log_softmax(logits.float(), dim=-1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
 
     @staticmethod
     def entropy_from_logits(logits: torch.Tensor) -> torch.Tensor:
-        logp = F.log_softmax(logits, dim=-1)          # (B, 4)
+        logp = F.log_softmax(logits.float(), dim=-1)  # (B, 4) fp32
         return -(logp.exp() * logp).sum(-1)           # (B,)
 
     def act(self, obs: torch.Tensor, deterministic: bool = False,
@@ -244,7 +246,7 @@ class Actor(_MixerNet):
         if deterministic:
             actions = logits.argmax(-1)
         else:
-            actions = sample_categorical(F.softmax(logits, -1), generator)
+            actions = sample_categorical(F.softmax(logits.float(), -1), generator)
         return actions, self.log_prob_from_logits(logits, actions)
 
     def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -260,7 +262,9 @@ class Actor(_MixerNet):
 
 
 class Critic(_MixerNet):
-    """V(o) from one agent's observation (see the module docstring for why not a global state)."""
+    """V(o) from one agent's observation (`algo.critic_input: agent`), or V(s) of the team state
+    (`team`, in_channels=2: the team map and a constant plane of the fraction of the step limit used;
+    see `team_state`)."""
 
     head_name = "critic head: linear -> 1 value"
 
@@ -269,4 +273,67 @@ class Critic(_MixerNet):
         self.head = layer_init(nn.Linear(self.trunk.out_dim, 1), std=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(obs)).squeeze(-1)  # (B,)
+        return self.head(self.trunk(obs)).squeeze(-1).float()  # (B,) fp32 whatever autocast did inside
+
+
+def team_state(obs: torch.Tensor, time_frac: torch.Tensor) -> torch.Tensor:
+    """The team critic's input (HARL's "EP" state): (B, N, S, S) observations, (B,) time -> (B, 2, S, S).
+
+    Channel 0 is the shared timestamp map with every agent's current cell marked 5.5: the agents' maps
+    differ only in the marks (SPEC 2: own marks are negative, teammates' are 5.5), so their elementwise
+    max keeps each map cell's value where no one stands and 5.5 on every agent's cell (N >= 2; with one
+    agent its own -4.5 mark stays). Channel 1 is the fraction of the episode's step limit already used,
+    constant over the plane, so that the value can know how much of the episode is left."""
+    team = obs.amax(1)                                                # (B, S, S)
+    plane = time_frac.to(obs.dtype)[:, None, None].expand_as(team)    # (B, S, S)
+    return torch.stack([team, plane], 1)                              # (B, 2, S, S)
+
+
+def stacked_logits(actors: Sequence[Actor], obs: torch.Tensor) -> torch.Tensor:
+    """Every agent's actor on its own observation in one pass: obs (B, N, S, S) -> logits (B, N, 4).
+
+    The same function as `torch.stack([actors[i](obs[:, i]) for i in range(N)], 1)`, computed with
+    grouped convolutions (groups = N) and batched matrix products over the N parameter sets, so acting
+    and the factor's re-evaluation cost one call per layer, not N. (torch.func.vmap would do this too,
+    but it cannot run the channels_last convolutions.) A pure function of the actors' current weights."""
+    N = len(actors)
+    trunks = [a.trunk for a in actors]
+    t0 = trunks[0]
+    B = obs.shape[0]
+    if obs.dim() != 4 or obs.shape[1] != N:
+        raise ValueError(f"stacked_logits: observations must be (B, {N}, S, S), got {tuple(obs.shape)}")
+    x = obs.float().contiguous(memory_format=torch.channels_last)                 # (B, N, S, S)
+    convs = [[m for m in t.convs if isinstance(m, nn.Conv2d)] for t in trunks]
+    for layer in range(len(convs[0])):
+        c = convs[0][layer]
+        weight = torch.cat([cs[layer].weight for cs in convs])                     # (N*C_out, C_in, k, k)
+        bias = torch.cat([cs[layer].bias for cs in convs])                         # (N*C_out,)
+        x = F.conv2d(x, weight, bias, c.stride, c.padding, groups=N)               # (B, N*C_out, h, w)
+        x = x.relu_() if not torch.is_grad_enabled() else F.relu(x)
+    x = x.reshape(B, N, t0.channels, t0.tokens).transpose(0, 1)                    # (N, B, C, 36)
+
+    def ln(v, norms):                                                              # per-agent LayerNorm
+        w = torch.stack([n.weight for n in norms])[:, None, None]                  # (N, 1, 1, d)
+        b = torch.stack([n.bias for n in norms])[:, None, None]
+        return F.layer_norm(v, v.shape[-1:], eps=norms[0].eps) * w + b
+
+    def linear(v, layers):                                                         # (N, B, r, d_in) -> (N, B, r, d_out)
+        w = torch.stack([l.weight for l in layers])                                # (N, d_out, d_in)
+        b = torch.stack([l.bias for l in layers])                                  # (N, d_out)
+        shape = v.shape
+        out = torch.baddbmm(b[:, None], v.reshape(N, -1, shape[-1]), w.transpose(1, 2))
+        return out.reshape(*shape[:-1], w.shape[1])
+
+    def block(v, blocks):
+        h = linear(F.gelu(linear(ln(v, [b.norm for b in blocks]), [b.fc1 for b in blocks])), [b.fc2 for b in blocks])
+        return v + h
+
+    for k in range(len(t0.channel_blocks)):
+        x = block(x, [t.channel_blocks[k] for t in trunks])                        # (N, B, C, 36)
+        x = x.transpose(2, 3)                                                      # (N, B, 36, C)
+        x = block(x, [t.token_blocks[k] for t in trunks])
+        x = x.transpose(2, 3)
+    x = ln(x.transpose(2, 3), [t.norm for t in trunks])                           # (N, B, 36, C)
+    x = F.relu(linear(x.reshape(N, B, 1, -1), [t.fc for t in trunks]))            # (N, B, 1, 64)
+    logits = linear(x, [a.head for a in actors])                                   # (N, B, 1, 4)
+    return logits.reshape(N, B, -1).transpose(0, 1)                                # (B, N, 4)

@@ -5,7 +5,7 @@
         T = algo.rollout_steps steps: act on env.obs, env.step, copy obs/actions/rewards/dones
             into the device Rollout buffer (the env's tensors are its own, overwritten each step)
         algo.update(rollout)
-        curriculum.record(mean episode reward) -> env.set_step_limits(t range)   (eqs. 3-4)
+        curriculum.observe(finished episodes' returns) -> env.set_step_limits(t range)   (eqs. 3-4)
         metrics.csv row, tqdm, checkpoint (atomic) every train.checkpoint_every iterations
 
 Per step nothing crosses between host and device: episode statistics accumulate in device
@@ -30,11 +30,12 @@ import torch
 
 from .algorithms import get_algorithm  # importing it registers hct, happo, happo_nc, mappo, masac
 from .algorithms.rollout import Rollout
-from .checkpoint import export_model, load_checkpoint, save_checkpoint
+from .checkpoint import CheckpointError, export_model, load_checkpoint, save_checkpoint
 from .config import Config, load_config, save_config
 from .curriculum import Curriculum
 from .env import SearchEnv
 from .maps import load_maps
+from .precision import describe_precision, tune_host_allocator
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 # env tensors that are fixed by the map set and config (not saved in a checkpoint)
@@ -43,7 +44,7 @@ _ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs
 METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo", "t_hi", "episodes",
                  "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",
                  "collisions", "rollout_s", "update_s", "policy_loss", "value_loss", "entropy", "approx_kl",
-                 "clip_fraction", "q_loss", "alpha"]
+                 "clip_fraction", "q_loss", "alpha", "window_R", "counted"]
 
 
 def _maps_for(cfg: Config):
@@ -84,6 +85,8 @@ class Trainer:
         tr = cfg.train
         if tr.torch_threads:
             torch.set_num_threads(tr.torch_threads)
+        if tr.tune_allocator:
+            tune_host_allocator()
         self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / tr.name
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(tr.seed)
@@ -93,12 +96,18 @@ class Trainer:
         self.gen = torch.Generator(device=dev)
         self.gen.manual_seed(tr.seed)
         self.algo = get_algorithm(cfg.algo.name)(cfg, dev, self.gen)
+        if hasattr(self.algo, "bind_env"):       # algorithms that read the env itself (imitate's teacher)
+            self.algo.bind_env(self.env)
+        self.fields = METRIC_FIELDS + [k for k in getattr(self.algo, "extra_fields", list)() if k not in METRIC_FIELDS]
+        if hasattr(self.algo, "precision") and tr.progress:
+            print(f"{tr.name}: {describe_precision(self.algo.precision, dev)}", file=sys.stderr)
         self.curriculum = Curriculum.from_config(cfg)
         E, N, S, T = tr.num_envs, cfg.env.num_agents, cfg.env.map_size, cfg.algo.rollout_steps
         self.buf = Rollout.allocate(T, E, N, S, dev)
         # device accumulators of episode statistics
         self.ep_return = torch.zeros(E, device=dev)          # (E,) running return (mean over agents) of each episode
         self.stats = torch.zeros(6, dtype=torch.float64, device=dev)  # episodes, return, success, found, length, collisions
+        self.finished_returns = torch.zeros((T, E), dtype=torch.float64, device=dev)  # return of the episode ending at (t, e), 0 elsewhere
         self.iteration = 0
         self.env_steps = 0
         self.wall_s = 0.0
@@ -108,6 +117,8 @@ class Trainer:
         if resume:
             self._resume()
         else:
+            if cfg.algo.init_from:
+                self._warm_start(cfg.algo.init_from)
             self.env.set_step_limits(*self.curriculum.step_limit_range())
             self.env.reset()
             save_config(cfg, self.run_dir / "config.yaml")
@@ -117,14 +128,18 @@ class Trainer:
     def collect(self) -> None:
         """T env steps into self.buf, straight from the env's tensors."""
         env, buf, algo = self.env, self.buf, self.algo
+        observe = getattr(algo, "observe", None)
         for t in range(buf.rewards.shape[0]):
             obs = env.obs                                                   # (E, N, S, S) env's buffer
             buf.obs[t].copy_(obs)
-            actions, logp, values = algo.act(obs)                           # (E, N) x3
+            torch.div(env.step_count, env.step_limit, out=buf.time_frac[t])  # (E,) share of the step limit used
+            actions, logp, values = algo.act(obs, buf.time_frac[t], t)      # (E, N) x3
             buf.actions[t].copy_(actions)
             buf.logp[t].copy_(logp)
             buf.values[t].copy_(values)
             _, reward, done, info = env.step(actions)
+            if observe is not None:
+                observe(t, reward, done, info)                              # e.g. imitate's probe statistics
             buf.rewards[t].copy_(reward)                                    # (E, N)
             buf.dones[t].copy_(done)                                        # (E,)
             buf.truncated[t].copy_(info.truncated)                          # (E,)
@@ -137,8 +152,10 @@ class Trainer:
                                        (info.episode_found.double() * d).sum(),
                                        (info.episode_steps.double() * d).sum(),
                                        info.collided.double().sum()])
+            torch.mul(self.ep_return.double(), d, out=self.finished_returns[t])  # (E,) the ended episodes' returns
             self.ep_return.masked_fill_(done, 0.0)
         buf.next_obs.copy_(env.obs)
+        torch.div(env.step_count, env.step_limit, out=buf.next_time_frac)
 
     def iterate(self) -> dict:
         """One iteration: rollout, update, curriculum. Returns the metrics row."""
@@ -153,30 +170,40 @@ class Trainer:
         self.iteration += 1
         self.env_steps += E * T
         self.wall_s += t2 - t0
-        n, ret, succ, found, length, coll = self.stats.tolist()            # one read per iteration
+        # one read per iteration: the statistics, then which (t, e) ended an episode and its return
+        ended = self.buf.dones.reshape(-1).double()
+        host = torch.cat([self.stats, ended, self.finished_returns.reshape(-1)]).tolist()
+        n, ret, succ, found, length, coll = host[:6]
+        TE = len(ended)
+        returns = [r for d, r in zip(host[6:6 + TE], host[6 + TE:]) if d]  # in the order they finished
         mean_reward = ret / n if n else float("nan")
         # E: the curriculum's, or the fixed step limit without curriculum
         row_e = self.curriculum.e if self.curriculum.enabled else self.cfg.env.max_steps
         lo, hi = self.env.limit_lo, self.env.limit_hi
-        if n:
-            if self.curriculum.record(mean_reward):
-                self.env.set_step_limits(*self.curriculum.step_limit_range())
+        counted_before = self.curriculum.iterations
+        if self.curriculum.observe(returns):
+            self.env.set_step_limits(*self.curriculum.step_limit_range())
+        window_R = self.curriculum.window_mean
         row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
                "steps_per_s": round(E * T / (t2 - t0), 1), "E": row_e, "t_lo": lo, "t_hi": hi, "episodes": int(n),
                "mean_reward": mean_reward, "best_reward": self.curriculum.best, "stale": self.curriculum.stale,
                "success_rate": succ / n if n else float("nan"), "mean_found": found / n if n else float("nan"),
                "mean_length": length / n if n else float("nan"), "collisions": coll / (E * T),
-               "rollout_s": round(t1 - t0, 4), "update_s": round(t2 - t1, 4)}
-        row.update({k: v for k, v in upd.items() if k in METRIC_FIELDS})
+               "rollout_s": round(t1 - t0, 4), "update_s": round(t2 - t1, 4),
+               "window_R": window_R if window_R is not None else float("nan"),
+               "counted": int(self.curriculum.iterations > counted_before)}
+        row.update({k: v for k, v in upd.items() if k in self.fields})
         if n:
-            score = (row_e, mean_reward)  # best.pt: the furthest curriculum stage, then the best reward in it
+            score = (row_e, mean_reward if window_R is None else window_R)  # best.pt: the furthest curriculum stage, then the best reward in it
             if self.best_score is None or score > self.best_score:
                 self.best_score = score
                 self._best_pending = True
         return row
 
     def done(self) -> bool:
-        return self.env_steps >= self.cfg.train.total_steps or self.curriculum.finished
+        tr = self.cfg.train
+        return (self.env_steps >= tr.total_steps or self.curriculum.finished
+                or (tr.max_wall_s > 0 and self.wall_s >= tr.max_wall_s))
 
     def run(self) -> list[dict]:
         tr = self.cfg.train
@@ -214,12 +241,12 @@ class Trainer:
     def _write_metrics_header(self) -> None:
         path = self.run_dir / "metrics.csv"
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(",".join(METRIC_FIELDS) + "\n")
+        tmp.write_text(",".join(self.fields) + "\n")
         os.replace(tmp, path)
 
     def _append_metrics(self, row: dict) -> None:
         with open(self.run_dir / "metrics.csv", "a", newline="") as f:
-            csv.DictWriter(f, METRIC_FIELDS, extrasaction="ignore").writerow(row)
+            csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
             f.flush()
 
     def checkpoint_payload(self) -> dict:
@@ -238,6 +265,31 @@ class Trainer:
 
     def export(self, path: Path, source: str = "best.pt") -> None:
         export_model(load_checkpoint(self.run_dir / source), path)
+
+    def _warm_start(self, source: str) -> None:
+        """algo.init_from: actors and critic from another run's checkpoint (imitate's, usually); fresh
+        optimisers. Refused with the reason when it was trained for another agent count, map size or
+        network, or when this algorithm cannot take a warm start."""
+        if not hasattr(self.algo, "warm_start"):
+            raise ValueError(f"algo.init_from is set, but algo.name={self.cfg.algo.name} takes no warm start "
+                             f"(on-policy algorithms do: hct, happo, happo_nc, mappo)")
+        path = Path(source)
+        if not path.exists() and not path.is_absolute() and (REPO_ROOT / path).exists():
+            path = REPO_ROOT / path
+        try:
+            ckpt = load_checkpoint(path, map_location=self.device)
+        except CheckpointError as exc:
+            raise CheckpointError(f"algo.init_from: {exc}") from None
+        trained, here = ckpt["config"], self.cfg.to_dict()
+        problems = [f"{key}: checkpoint {_dig(trained, key)!r}, this run {_dig(here, key)!r}"
+                    for key in ("env.num_agents", "env.map_size", "network")
+                    if _dig(trained, key) != _dig(here, key)]
+        if problems:
+            raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems))
+        state = ckpt.get("algo_state") or {"actors": ckpt["policy"]["actors"]}
+        self.algo.warm_start(state, ckpt["path"])
+        print(f"{self.cfg.train.name}: warm start from {ckpt['path']} ({ckpt['algo']}, "
+              f"{ckpt.get('meta', {}).get('env_steps', '?')} env steps)", file=sys.stderr)
 
     def _resume(self) -> None:
         ckpt = load_checkpoint(self.run_dir / "last.pt", map_location=self.device)
@@ -264,7 +316,7 @@ class Trainer:
                 rows = [r for r in csv.DictReader(f)
                         if None not in r.values() and r["iteration"].isdigit() and int(r["iteration"]) <= self.iteration]
         buf = io.StringIO()
-        w = csv.DictWriter(buf, METRIC_FIELDS, extrasaction="ignore")
+        w = csv.DictWriter(buf, self.fields, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
         tmp = path.with_name(path.name + ".tmp")
@@ -294,6 +346,13 @@ class Trainer:
         fig.savefig(tmp, dpi=90)
         plt.close(fig)
         os.replace(tmp, self.run_dir / "curves.png")
+
+
+def _dig(cfg: dict, dotted: str):
+    node = cfg
+    for part in dotted.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    return node
 
 
 def _num(v: str):

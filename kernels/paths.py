@@ -12,7 +12,7 @@ heuristic give the same lengths; BFS is used because the planners need the whole
 """
 import taichi as ti
 
-from .common import FREE, I32_1, I32_2, I32_3, I32_4, I8_3, NEIGHBOURS, U8_1, U8_2
+from .common import FREE, I32_1, I32_2, I32_3, I32_4, I8_3, NEIGHBOURS, U8_1, U8_2, U8_3
 from .sampling import random_action
 
 
@@ -202,3 +202,37 @@ def repeat_terms(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, h
             closer = (0 <= p_after < p_before) if toward else (p_before < p_after)
             term = 1 if closer else -1
         repeat_term[e, a] = term
+
+
+@ti.kernel
+def shortest_moves(known: I8_3, agent_pos: I32_3, goal: I32_2, taken: I32_2, dist: I32_3, queue: I32_3,
+                   avoid_agents: ti.i32, moves: U8_3):
+    """The set of moves that start a shortest path to each agent's goal (the imitation target).
+
+    For every (environment, agent): one BFS from goal[e, a] over the known free cells (teammates'
+    cells not entered with `avoid_agents`; through them where that leaves the agent cut off), then
+    moves[e, a, k] = 1 for each action k whose neighbour cell is one step nearer the goal than the
+    agent's cell. The action actually taken, taken[e, a], is always in the set (so it is never
+    empty); with no goal (NO_CELL), or the goal being the agent's own cell, the set is that action alone."""
+    width = known.shape[2]
+    height = known.shape[1]
+    for e, a in goal:
+        for k in ti.static(range(4)):
+            moves[e, a, k] = ti.u8(0)
+        src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+        g = goal[e, a]
+        if g >= 0 and g != src:
+            bfs_search(known, e, dist, queue, e, a, g, src, 0, agent_pos, avoid_agents)
+            if avoid_agents and dist[e, a, src] < 0:
+                bfs_search(known, e, dist, queue, e, a, g, src, 0, agent_pos, 0)
+            d = dist[e, a, src]
+            if d > 0:
+                r = src // width
+                c = src % width
+                for k in ti.static(range(4)):
+                    nr = r + NEIGHBOURS[k][0]
+                    nc = c + NEIGHBOURS[k][1]
+                    if 0 <= nr < height and 0 <= nc < width:
+                        if dist[e, a, nr * width + nc] == d - 1:
+                            moves[e, a, k] = ti.u8(1)
+        moves[e, a, taken[e, a]] = ti.u8(1)

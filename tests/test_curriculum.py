@@ -1,6 +1,7 @@
 """The step-limit curriculum of eqs. 3-4."""
 import math
 
+import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
@@ -55,15 +56,15 @@ def test_stays_at_e_max_then_finishes():
 
 
 def test_paper_defaults_take_25_windows():
-    cur = Curriculum()                               # e_min 10, e_max 250, patience 100
-    for i in range(1, 25 * 101 + 1):
+    cur = Curriculum()                               # e_min 10, e_max 250, patience 200 (§VI)
+    for i in range(1, 25 * 201 + 1):
         cur.record(1.0)
-        if i == 100:
-            assert cur.e == 10                       # M = 99 after 100 iterations
-        if i == 101:
+        if i == 200:
+            assert cur.e == 10                       # M = 199 after 200 iterations
+        if i == 201:
             assert cur.e == 20
-        assert cur.finished == (i == 25 * 101)
-    assert cur.e == 250 and cur.iterations == 2525
+        assert cur.finished == (i == 25 * 201)
+    assert cur.e == 250 and cur.iterations == 25 * 201
 
 
 def test_step_limit_bounds():
@@ -143,3 +144,95 @@ def test_from_config():
     cur = Curriculum.from_config(cfg)
     assert cur.patience == 7 and not cur.enabled and cur.step_limit_range() == (120, 120)
     assert Curriculum.from_config(load_config()).step_limit_range() == (6, 14)
+
+
+# ---------------------------------------------------------------- the window of finished episodes (R of eqs. 3-4)
+def _stage_lengths(cur: Curriculum, returns_per_iteration) -> list[int]:
+    """Counted iterations spent in each stage that ended, feeding `observe` one iteration at a time."""
+    lengths, start = [], cur.iterations
+    for returns in returns_per_iteration:
+        if cur.observe(returns):
+            lengths.append(cur.iterations - start)
+            start = cur.iterations
+    return lengths
+
+
+def test_window_noise_never_advances_before_patience():
+    # the size of the noise in models/hct_alpha/metrics.csv at E >= 200: the mean reward of an iteration
+    # (2-3 episodes) has std 43.7 around a flat mean, i.e. about 70 per episode
+    rng = np.random.default_rng(0)
+    cur = Curriculum(patience=200, window=128)
+    lengths = _stage_lengths(cur, (rng.normal(0.0, 70.0, 3) for _ in range(20_000)))
+    assert lengths, "a flat signal must eventually advance the stage"
+    assert min(lengths) >= 201          # the stage's best, then patience counted iterations without a new one
+
+
+def test_window_reads_a_slow_rise_through_the_noise():
+    # a return that rises by 0.05 per episode under the same noise: the window's mean keeps setting new
+    # bests, so the stage never advances; one iteration's mean (window 0, the old rule) advances on noise
+    def feed(seed):
+        rng = np.random.default_rng(seed)
+        return ([0.05 * (3 * i + j) + rng.normal(0.0, 70.0) for j in range(3)] for i in range(6000))
+    assert _stage_lengths(Curriculum(patience=200, window=128), feed(1)) == []
+    assert len(_stage_lengths(Curriculum(patience=200, window=0), feed(1))) >= 1
+
+
+def test_window_rising_signal_never_advances():
+    cur = Curriculum(patience=20, window=32)
+    episode = 0
+    for _ in range(3000):
+        returns = [0.01 * (episode + i) for i in range(3)]
+        episode += 3
+        assert cur.observe(returns) is False
+    assert cur.e == 10 and cur.stale == 0
+
+
+def test_window_plateau_advances_after_exactly_patience_counted_iterations():
+    patience, window, per_iteration = 7, 12, 3
+    cur = Curriculum(patience=patience, window=window)
+    fill = window // per_iteration                    # iterations until the window is full: not counted
+    for i in range(1, fill):
+        assert cur.observe([1.0] * per_iteration) is False and cur.iterations == 0
+    assert cur.observe([1.0] * per_iteration) is False and cur.iterations == 1 and cur.stale == 0  # the stage's best
+    for m in range(1, patience):
+        assert cur.observe([1.0] * per_iteration) is False and cur.stale == m
+    assert cur.observe([1.0] * per_iteration) is True and cur.e == 20        # counted iteration patience + 1
+    assert len(cur.returns) == 0                      # the next stage measures R on its own episodes
+    assert cur.observe([1.0] * per_iteration) is False and cur.iterations == patience + 1
+
+
+def test_window_iterations_without_episodes_do_not_fill_it():
+    cur = Curriculum(patience=2, window=4)
+    assert cur.observe([]) is False and cur.iterations == 0
+    cur.observe([1.0, 2.0, 3.0, 4.0])
+    assert cur.iterations == 1 and cur.best == pytest.approx(2.5)
+    cur.observe([10.0])                                # the window slides: R = mean(2, 3, 4, 10)
+    assert cur.best == pytest.approx(4.75) and cur.window_mean == pytest.approx(4.75)
+
+
+def test_window_survives_resume():
+    rng = np.random.default_rng(3)
+    feed = [list(rng.normal(0.0, 1.0, 2)) for _ in range(400)]
+    a = Curriculum(patience=5, window=16)
+    for r in feed[:37]:
+        a.observe(r)
+    b = Curriculum(patience=5, window=16)
+    b.load_state_dict(a.state_dict())
+    assert list(b.returns) == list(a.returns) and b.window_mean == a.window_mean
+    for r in feed[37:]:
+        assert a.observe(r) == b.observe(r)
+    assert a.state_dict() == b.state_dict()
+
+
+def test_negative_window_is_refused():
+    with pytest.raises(ValueError, match="window"):
+        Curriculum(window=-1)
+
+
+def test_e_start_begins_further_on_and_is_checked():
+    cur = Curriculum(e_min=10, e_max=250, e_start=200, patience=1, window=1)
+    assert cur.e == 200 and cur.step_limit_range() == (196, 204)
+    cur.observe([1.0])
+    assert cur.observe([1.0]) is True and cur.e == 210
+    with pytest.raises(ValueError, match="e_start=5"):
+        Curriculum(e_min=10, e_max=250, e_start=5)

@@ -175,3 +175,33 @@ def test_eval_yaml_holds_the_papers_protocol():
     assert (ev.episodes, ev.max_steps, ev.scenarios, ev.agents) == (250, 250, ["alpha", "beta"], [2])
     assert ev.maps.endswith("dungeon_train.npz:5413:5663")
     assert np.isclose(cfg.hybrid.repeat_count, 3) and cfg.hybrid.window == 10
+
+
+def test_shipped_model_is_picked_per_team_size(tmp_path):
+    from hmasar_ti.checkpoint import default_model_path, missing_model_message, model_candidates
+    from hmasar_ti import load_config
+    cfg2 = load_config(None, ["env.num_agents=2", "env.scenario=beta"])
+    cfg3 = load_config(None, ["env.num_agents=3", "env.scenario=beta"])
+    assert [p.parent.name for p in model_candidates("hct", cfg2, tmp_path)] == ["hct_beta_2a", "hct_beta"]
+    assert [p.parent.name for p in model_candidates("hct", cfg3, tmp_path)] == ["hct_beta_3a"]
+    (tmp_path / "hct_beta").mkdir()
+    (tmp_path / "hct_beta" / "model.pt").write_bytes(b"x")
+    assert default_model_path("hct", cfg2, tmp_path) == tmp_path / "hct_beta" / "model.pt"
+    assert not default_model_path("hct", cfg3, tmp_path).is_file()
+    (tmp_path / "hct_beta_3a").mkdir()
+    (tmp_path / "hct_beta_3a" / "model.pt").write_bytes(b"x")
+    assert default_model_path("hct", cfg3, tmp_path) == tmp_path / "hct_beta_3a" / "model.pt"
+    msg = missing_model_message("mappo", cfg3, tmp_path)
+    assert "mappo" in msg and "beta" in msg and "3 agents" in msg and "mappo_beta_3a/model.pt" in msg
+
+
+def test_evaluate_says_which_shipped_model_is_missing():
+    from hmasar_ti import load_config
+    from hmasar_ti.evaluation import evaluate
+    from hmasar_ti.policies import PolicyError
+    cfg = load_config(None, ["device=cpu", "eval.maps=generated:2:0", "eval.episodes=2", "eval.agents=[2,7]",
+                             "eval.scenarios=[alpha]"])
+    with pytest.raises(PolicyError, match=r"no shipped model for policy 'happo' in scenario alpha with 2 agents"):
+        evaluate(cfg, ["happo"], progress=False)
+    with pytest.raises(PolicyError, match=r"with 7 agents \(looked for .*hct_alpha_7a/model.pt\)"):
+        evaluate(cfg, ["hct"], progress=False)     # hct has a 2-agent model; the 7-agent one is missing

@@ -160,3 +160,35 @@ def test_sample_categorical_follows_the_probabilities_and_the_generator():
     b = sample_categorical(probs[:100], torch.Generator().manual_seed(5))
     assert torch.equal(a, b) and a.shape == (100,)
     assert (sample_categorical(torch.tensor([[0.0, 0.0, 1.0, 0.0]]).expand(50, 4)) == 2).all()
+
+
+def test_stacked_logits_equal_the_loop_of_actors():
+    from hmasar_ti.network import stacked_logits
+    torch.manual_seed(0)
+    actors = [Actor(map_size=20) for _ in range(3)]
+    for a in actors:                       # weights away from the init so every agent differs
+        for p in a.parameters():
+            p.data.add_(0.05 * torch.randn_like(p))
+    obs = torch.rand(5, 3, 20, 20)
+    with torch.no_grad():
+        loop = torch.stack([actors[i](obs[:, i]) for i in range(3)], 1)
+        stacked = stacked_logits(actors, obs)
+    assert stacked.shape == (5, 3, 4)
+    assert torch.allclose(stacked, loop, atol=1e-5), (stacked - loop).abs().max()
+    with pytest.raises(ValueError, match="observations must be"):
+        stacked_logits(actors, obs[:, :2])
+
+
+def test_team_state_marks_every_agent_and_the_time():
+    from hmasar_ti.network import team_state
+    obs = torch.full((1, 2, 10, 10), 0.2)
+    obs[0, 0, 1, 1], obs[0, 0, 1, 2], obs[0, 1, 1, 1] = -4.5, -5.5, 5.5   # agent 0 at (1,1), its trail (1,2)
+    obs[0, 1, 7, 7], obs[0, 0, 7, 7] = -4.5, 5.5                          # agent 1 at (7,7)
+    s = team_state(obs, torch.tensor([0.25]))
+    assert s.shape == (1, 2, 10, 10)
+    assert s[0, 0, 1, 1] == 5.5 and s[0, 0, 7, 7] == 5.5 and s[0, 0, 1, 2] == pytest.approx(0.2)
+    assert torch.all(s[0, 1] == 0.25)
+    critic = Critic(map_size=10, in_channels=2)
+    assert critic(s).shape == (1,)
+    with pytest.raises(ValueError, match=r"\(B, 2, 10, 10\)"):
+        critic(obs[:, 0])

@@ -31,4 +31,4 @@ def get_algorithm(name: str) -> type:
 
 
 # the built-in algorithms register themselves on import (after `register` exists)
-from . import happo, mappo, masac  # noqa: E402,F401
+from . import happo, imitate, mappo, masac  # noqa: E402,F401

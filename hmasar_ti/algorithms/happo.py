@@ -7,28 +7,60 @@ One class, three names; what differs is the config (`configs/<name>.yaml`):
     happo_nc   env.collision: forbid   no curriculum
 
 Per iteration, read top to bottom:
-  1. GAE [25] over the rollout -> A_pi(s, a) and R, per agent (its own reward r_i, or the team mean
-     with algo.team_reward); truncated episodes bootstrap from V of their final observation.
+  1. GAE [25] over the rollout -> A_pi(s, a) and R.
+       algo.critic_input: agent   per agent, on its own reward r_i (or the team mean with
+                                  algo.team_reward), V(o_i) of its own map; truncated episodes bootstrap
+                                  from V of their final observation.
+       algo.critic_input: team    one joint A(s, a) per environment on the team reward (mean over agents),
+                                  V(s) of the team state (network.team_state: the shared map with every
+                                  agent marked, plus the fraction of the step limit used). With time in
+                                  the state a step limit is a true termination, so nothing is bootstrapped.
   2. A is normalised over the whole rollout (all agents) before the factor is applied.
   3. A fresh random agent order (algo.fixed_order: false). For the m-th agent in it:
         M = factor * A                                      eq. 10
-        ppo_epochs x num_minibatches steps on L^policy (eq. 9) - entropy_coef * H(pi)
+        ppo_epochs passes of minibatches (algo.minibatch_size samples) on L^policy (eq. 9) - c_ent H(pi)
         factor *= pi_new(a^m|o^m) / pi_old(a^m|o^m)           after its update, detached, per sample
-  4. The critic (shared by the agents, reading each agent's own map) on L^value (eqs. 11-12):
-     Huber with delta, value clipping with c, on normalised returns when algo.value_norm.
-Every network step clips the global gradient norm to algo.max_grad_norm.
+     With the team critic A is the joint advantage that HAPPO's derivation multiplies the factor by.
+  4. The critic on L^value (eqs. 11-12): Huber with delta, value clipping with c, on normalised
+     returns when algo.value_norm.
+Every network step clips the global gradient norm to algo.max_grad_norm. Forward passes run under
+bf16 autocast where `train.precision` resolves to bf16 (hmasar_ti/precision.py); log-probabilities,
+values, losses and reductions stay fp32. The diagnostics of an update (losses, entropy per agent,
+approx-KL and clip fraction over every minibatch, gradient norms before clipping, the factor's mean and
+std at each position of the agent order, the critic's explained variance) accumulate in one device
+tensor that is read once.
 """
 from __future__ import annotations
 
 import torch
 import torch.nn as nn
 
-from ..network import Actor, Critic
+from ..network import Actor, Critic, stacked_logits, team_state
+from ..precision import autocast, resolve_precision
 from . import register
-from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, normalize, policy_stats, update_factor,
-                     weighted_advantage)
+from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize,
+                     update_factor, weighted_advantage)
 from .rollout import Rollout
 from .value_norm import ValueNorm
+
+
+class Diagnostics:
+    """Named scalar accumulators in one device tensor: add() without host syncs, read() once."""
+
+    def __init__(self, names: list[str], device: torch.device):
+        self.index = {n: i for i, n in enumerate(names)}
+        self.sums = torch.zeros(len(names), dtype=torch.float64, device=device)
+        self.counts = torch.zeros(len(names), dtype=torch.float64, device=device)
+
+    def add(self, name: str, value: torch.Tensor | float) -> None:
+        i = self.index[name]
+        self.sums[i] += value.detach().double() if isinstance(value, torch.Tensor) else float(value)
+        self.counts[i] += 1
+
+    def read(self) -> dict[str, float]:
+        means = (self.sums / self.counts.clamp(min=1)).tolist()             # the one host read
+        counted = self.counts.tolist()
+        return {n: (means[i] if counted[i] else float("nan")) for n, i in self.index.items()}
 
 
 @register("hct")
@@ -44,8 +76,11 @@ class HAPPO:
         if a.share_actor != self.shared_actor:
             raise ValueError(f"algo.name={a.name} uses {'one shared actor' if self.shared_actor else 'one actor per agent'};"
                              f" set algo.share_actor={str(self.shared_actor).lower()} (or pick another algorithm)")
+        self.precision = resolve_precision(cfg.train.precision, device)
+        self.team_critic = a.critic_input == "team"
+        self.batched_act = a.batched_act == "on" or (a.batched_act == "auto" and device.type == "cuda")
         self.actors = nn.ModuleList(Actor.from_config(cfg) for _ in range(1 if self.shared_actor else N)).to(device)
-        self.critic = Critic.from_config(cfg).to(device)
+        self.critic = Critic.from_config(cfg, in_channels=2 if self.team_critic else 1).to(device)
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, eps=a.adam_eps)
         self.value_norm = ValueNorm().to(device) if a.value_norm else None
@@ -54,36 +89,84 @@ class HAPPO:
     def actor_of(self, agent: int) -> Actor:
         return self.actors[0 if self.shared_actor else agent]
 
+    def autocast(self):
+        return autocast(self.device, self.precision)
+
+    def chunk_size(self, n: int) -> int:
+        """Samples per minibatch and per no-grad chunk."""
+        a = self.cfg.algo
+        return a.minibatch_size if a.minibatch_size > 0 else -(-n // a.num_minibatches)
+
+    def _logits(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs (B, N, S, S) -> logits (B, N, 4) of every agent's actor (fp32 out)."""
+        B, N = obs.shape[:2]
+        with self.autocast():
+            if self.shared_actor:
+                return self.actors[0](obs.flatten(0, 1)).float().view(B, N, -1)
+            if self.batched_act:
+                return stacked_logits(list(self.actors), obs).float()
+            return torch.stack([self.actors[i](obs[:, i]).float() for i in range(N)], 1)
+
+    def values_of(self, obs: torch.Tensor, time_frac: torch.Tensor | None) -> torch.Tensor:
+        """Critic output (normalised scale): obs (B, N, S, S), time_frac (B,) -> (B, N) (team: one value
+        per environment, repeated over the agents). In chunks, for memory."""
+        B, N = obs.shape[:2]
+        step = self.chunk_size(B)
+        out = []
+        with self.autocast():
+            for s in range(0, B, step):
+                o = obs[s:s + step]
+                if self.team_critic:
+                    v = self.critic(team_state(o, time_frac[s:s + step]))                 # (b,)
+                    out.append(v[:, None].expand(-1, N))
+                else:
+                    out.append(self.critic(o.flatten(0, 1)).view(-1, N))                  # (b, N)
+        return torch.cat(out)
+
     @torch.no_grad()
-    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """obs (E, N, S, S) -> actions (E, N) int64, log pi(a|o) (E, N), critic values (E, N) (normalised scale)."""
-        E, N = obs.shape[:2]
-        if self.shared_actor:
-            actions, logp = self.actors[0].act(obs.flatten(0, 1), generator=self.gen)  # (E*N,), (E*N,)
-            actions, logp = actions.view(E, N), logp.view(E, N)
-        else:
-            out = [self.actors[i].act(obs[:, i], generator=self.gen) for i in range(N)]  # N x ((E,), (E,))
-            actions = torch.stack([o[0] for o in out], 1)                             # (E, N)
-            logp = torch.stack([o[1] for o in out], 1)                                # (E, N)
-        values = self.critic(obs.flatten(0, 1)).view(E, N)                            # (E, N)
-        return actions, logp, values
+    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
+            t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """obs (E, N, S, S), time_frac (E,) -> actions (E, N) int64, log pi(a|o) (E, N), values (E, N)."""
+        logits = self._logits(obs)                                                   # (E, N, 4)
+        logp_all = torch.log_softmax(logits, -1)                                     # (E, N, 4) fp32
+        actions = (logp_all.exp() / torch.empty_like(logp_all).exponential_(1, generator=self.gen)).argmax(-1)
+        logp = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)                # (E, N)
+        return actions, logp, self.values_of(obs, time_frac)
 
     def _denorm(self, v: torch.Tensor) -> torch.Tensor:
         return self.value_norm.denormalize(v) if self.value_norm is not None else v
 
     @torch.no_grad()
     def _final_values(self, buf: Rollout) -> torch.Tensor:
-        """V(final obs) in return units (T, E, N) where an episode was truncated, 0 elsewhere (one sync)."""
+        """V(final obs) in return units (T, E, N) where an episode was truncated, 0 elsewhere (one sync).
+        The team critic sees time, so a truncation is a termination: all zeros."""
         T, E, N = buf.shape
         out = torch.zeros((T, E, N), device=self.device)
+        if self.team_critic:
+            return out
         t_idx, e_idx = (buf.dones & buf.truncated).nonzero(as_tuple=True)               # (F,), (F,)
         if t_idx.numel():
             final = buf.final_obs[t_idx, e_idx]                                         # (F, N, S, S)
-            out[t_idx, e_idx] = self._denorm(self.critic(final.flatten(0, 1)).view(-1, N))
+            out[t_idx, e_idx] = self._denorm(self.values_of(final, None))
         return out
 
     # ------------------------------------------------------------------ update
-    def update(self, buf: Rollout) -> dict[str, float]:
+    def diagnostics(self) -> Diagnostics:
+        N = self.num_agents
+        names = ["policy_loss", "entropy", "approx_kl", "clip_fraction", "value_loss", "explained_variance",
+                 "grad_norm_critic", "value_mean", "return_mean", "factor_std"]
+        names += [f"{k}_{i}" for i in range(N) for k in ("entropy_agent", "grad_norm_actor")]
+        names += [f"{k}_{m}" for m in range(N) for k in ("factor_mean_pos", "factor_std_pos")]
+        return Diagnostics(names, self.device)
+
+    def extra_fields(self) -> list[str]:
+        """metrics.csv columns this algorithm adds beyond the trainer's."""
+        base = {"policy_loss", "entropy", "approx_kl", "clip_fraction", "value_loss"}
+        return [n for n in self.diagnostics().index if n not in base]
+
+    def advantages(self, buf: Rollout, diag: Diagnostics) -> dict[str, torch.Tensor]:
+        """Step 1-2: GAE and the critic's targets. Returns obs (B, N, S, S), time_frac (B,), actions,
+        logp and adv (B, N) (normalised), and the critic's old values and returns ((B*N,) or (B,) team)."""
         a = self.cfg.algo
         T, E, N = buf.shape
         B = T * E
@@ -91,85 +174,125 @@ class HAPPO:
         # 1. GAE in return units
         with torch.no_grad():
             values = self._denorm(buf.values)                                           # (T, E, N)
-            last_values = self._denorm(self.critic(buf.next_obs.flatten(0, 1)).view(E, N))  # (E, N)
+            last_values = self._denorm(self.values_of(buf.next_obs, buf.next_time_frac))  # (E, N)
             final_values = self._final_values(buf)                                      # (T, E, N)
-        rewards = buf.rewards                                                           # (T, E, N)
-        if a.team_reward:
-            rewards = rewards.mean(-1, keepdim=True).expand(T, E, N)
-        dones = buf.dones.unsqueeze(-1).expand(T, E, N)                                 # (T, E, N)
-        truncated = buf.truncated.unsqueeze(-1).expand(T, E, N)                         # (T, E, N)
-        adv, returns = compute_gae(rewards, values, dones, truncated, last_values, final_values,
-                                   a.gamma, a.gae_lambda)                               # (T, E, N) each
+        dones = buf.dones                                                               # (T, E)
+        truncated = torch.zeros_like(buf.truncated) if self.team_critic else buf.truncated  # (T, E)
+        if self.team_critic:
+            rewards = buf.rewards.mean(-1)                                              # (T, E) team reward
+            adv, returns = compute_gae(rewards, values[..., 0], dones, truncated, last_values[:, 0],
+                                       final_values[..., 0], a.gamma, a.gae_lambda)     # (T, E) each
+            adv_agents = adv.unsqueeze(-1).expand(T, E, N)                              # (T, E, N) joint A
+            critic_old, value_pred = buf.values[..., 0].reshape(B), values[..., 0]
+        else:
+            rewards = buf.rewards                                                       # (T, E, N)
+            if a.team_reward:
+                rewards = rewards.mean(-1, keepdim=True).expand(T, E, N)
+            adv_agents, returns = compute_gae(rewards, values, dones.unsqueeze(-1).expand(T, E, N),
+                                              truncated.unsqueeze(-1).expand(T, E, N), last_values,
+                                              final_values, a.gamma, a.gae_lambda)   # (T, E, N) each
+            critic_old, value_pred = buf.values.reshape(B * N), values
+        diag.add("explained_variance", explained_variance(value_pred.reshape(-1), returns.reshape(-1)))
+        diag.add("value_mean", value_pred.mean())
+        diag.add("return_mean", returns.mean())
         # 2. normalise A over the rollout, before the factor of eq. 10
         if a.normalize_advantages:
-            adv = normalize(adv)
-        obs = buf.obs.view(B, N, S, S)                                                  # (B, N, S, S)
-        stats = self.update_actors(obs, buf.actions.view(B, N), buf.logp.view(B, N), adv.reshape(B, N))
-        stats.update(self.update_critic(obs.view(B * N, S, S), buf.values.view(B * N), returns.reshape(B * N)))
-        stats["value_mean"] = float(values.mean())
-        stats["return_mean"] = float(returns.mean())
-        return stats
+            adv_agents = normalize(adv_agents)
+        return {"obs": buf.obs.view(B, N, S, S), "time_frac": buf.time_frac.reshape(B),
+                "actions": buf.actions.view(B, N), "logp": buf.logp.view(B, N), "adv": adv_agents.reshape(B, N),
+                "critic_old": critic_old, "returns": returns.reshape(-1)}
+
+    def update(self, buf: Rollout) -> dict[str, float]:
+        diag = self.diagnostics()
+        x = self.advantages(buf, diag)
+        self.update_actors(x["obs"], x["actions"], x["logp"], x["adv"], diag)              # 3.
+        self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag)  # 4.
+        return diag.read()
 
     def _minibatches(self, n: int) -> tuple[torch.Tensor, ...]:
         perm = torch.randperm(n, generator=self.gen, device=self.device)               # (n,)
-        return perm.chunk(self.cfg.algo.num_minibatches)
+        return perm.split(self.chunk_size(n))
 
-    def _step(self, opt: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor) -> None:
+    def _step(self, opt: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor) -> torch.Tensor:
+        """One optimiser step; returns the gradient norm before clipping (a device scalar)."""
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(module.parameters(), self.cfg.algo.max_grad_norm)
+        norm = nn.utils.clip_grad_norm_(module.parameters(), self.cfg.algo.max_grad_norm)
         opt.step()
+        return norm
 
     @torch.no_grad()
     def _log_prob(self, actor: Actor, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """log pi(a|o) (B,) in minibatch-sized chunks, to bound memory."""
-        chunks = self.cfg.algo.num_minibatches
-        return torch.cat([actor.log_prob(o, x) for o, x in zip(obs.chunk(chunks), actions.chunk(chunks))])
+        step = self.chunk_size(obs.shape[0])
+        with self.autocast():
+            return torch.cat([actor.log_prob(obs[s:s + step], actions[s:s + step])
+                              for s in range(0, obs.shape[0], step)])
+
+    def _policy_step(self, actor: Actor, opt, obs, actions, old_logp, M, diag: Diagnostics, agent: int | None):
+        """One minibatch of eq. 9 for `actor`: obs (b, S, S), actions (b,), old_logp (b,), M (b,)."""
+        a = self.cfg.algo
+        with self.autocast():
+            logp, entropy = actor.evaluate_actions(obs, actions)                      # (b,), (b,) fp32
+        L_policy = clipped_surrogate(logp, old_logp, M, a.clip)                       # eq. 9
+        norm = self._step(opt, actor, L_policy - a.entropy_coef * entropy.mean())
+        with torch.no_grad():
+            logratio = logp - old_logp
+            diag.add("policy_loss", L_policy)
+            diag.add("entropy", entropy.mean())
+            diag.add("approx_kl", ((logratio.exp() - 1) - logratio).mean())            # CleanRL's k3 estimator
+            diag.add("clip_fraction", ((logratio.exp() - 1.0).abs() > a.clip).float().mean())
+            if agent is not None:
+                diag.add(f"entropy_agent_{agent}", entropy.mean())
+                diag.add(f"grad_norm_actor_{agent}", norm)
 
     def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
-                      adv: torch.Tensor) -> dict[str, float]:
+                      adv: torch.Tensor, diag: Diagnostics | None = None) -> Diagnostics:
         """Sequential update (3.). obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N)."""
         a = self.cfg.algo
+        diag = diag if diag is not None else self.diagnostics()
         B, N = actions.shape
         if a.fixed_order:
             order = list(range(N))
         else:
             order = torch.randperm(N, generator=self.gen, device=self.device).tolist()  # a fresh order
         factor = torch.ones(B, device=self.device)                   # (B,) empty product for the first agent
-        sums = {"policy_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0, "clip_fraction": 0.0}
-        for m in order:
+        for pos, m in enumerate(order):
+            diag.add(f"factor_mean_pos_{pos}", factor.mean())
+            diag.add(f"factor_std_pos_{pos}", factor.std(correction=0))
             actor, opt = self.actors[m], self.actor_opts[m]
             for _ in range(a.ppo_epochs):
                 for mb in self._minibatches(B):
-                    logp, entropy = actor.evaluate_actions(obs[mb, m], actions[mb, m])  # (b,), (b,)
                     M = weighted_advantage(factor[mb], adv[mb, m])                      # (b,) eq. 10
-                    L_policy = clipped_surrogate(logp, old_logp[mb, m], M, a.clip)      # eq. 9
-                    self._step(opt, actor, L_policy - a.entropy_coef * entropy.mean())
-            # diagnostics of the last minibatch of this agent
-            sums["policy_loss"] += float(L_policy.detach()) / N
-            sums["entropy"] += float(entropy.mean().detach()) / N
-            for k, v in policy_stats(logp, old_logp[mb, m], a.clip).items():
-                sums[k] += v / N
+                    self._policy_step(actor, opt, obs[mb, m], actions[mb, m], old_logp[mb, m], M, diag, m)
             if a.sequential:
                 new_logp = self._log_prob(actor, obs[:, m], actions[:, m])              # (B,) after the update
                 factor = update_factor(factor, new_logp, old_logp[:, m])                # (B,) pi_bar / pi
-        sums["factor_std"] = float(factor.std(correction=0))
-        return sums
+        diag.add("factor_std", factor.std(correction=0))
+        return diag
 
-    def update_critic(self, obs: torch.Tensor, old_values: torch.Tensor, returns: torch.Tensor) -> dict[str, float]:
-        """L^value (eqs. 11-12). obs (B*N, S, S), old_values (B*N,) as stored (normalised), returns (B*N,)."""
+    def update_critic(self, obs: torch.Tensor, time_frac: torch.Tensor, old_values: torch.Tensor,
+                      returns: torch.Tensor, diag: Diagnostics | None = None, epochs: int | None = None) -> Diagnostics:
+        """L^value (eqs. 11-12). obs (B, N, S, S); old_values and returns (B*N,) per agent or (B,) team,
+        old_values as stored (normalised scale)."""
         a = self.cfg.algo
+        diag = diag if diag is not None else self.diagnostics()
+        B, N, S = obs.shape[0], obs.shape[1], obs.shape[-1]
         if self.value_norm is not None:
             self.value_norm.update(returns)
-            target = self.value_norm.normalize(returns)                                 # (B*N,)
+            target = self.value_norm.normalize(returns)
         else:
             target = returns
-        for _ in range(a.ppo_epochs):
-            for mb in self._minibatches(obs.shape[0]):
-                v = self.critic(obs[mb])                                                # (b,)
+        flat = None if self.team_critic else obs.reshape(B * N, S, S)                  # (B*N, S, S)
+        for _ in range(a.ppo_epochs if epochs is None else epochs):
+            for mb in self._minibatches(target.shape[0]):
+                with self.autocast():
+                    x = team_state(obs[mb], time_frac[mb]) if self.team_critic else flat[mb]
+                    v = self.critic(x)                                                  # (b,) fp32
                 L_value = clipped_value_loss(v, old_values[mb], target[mb], a.value_clip, a.huber_delta)
-                self._step(self.critic_opt, self.critic, L_value)
-        return {"value_loss": float(L_value.detach())}
+                diag.add("grad_norm_critic", self._step(self.critic_opt, self.critic, L_value))
+                diag.add("value_loss", L_value.detach())
+        return diag
 
     # ------------------------------------------------------------------ state
     def policy_state(self) -> dict:
@@ -192,6 +315,26 @@ class HAPPO:
         self.critic_opt.load_state_dict(state["critic_opt"])
         if self.value_norm is not None:
             self.value_norm.load_state_dict(state["value_norm"])
+
+    def warm_start(self, state: dict, source: str) -> None:
+        """Start from another run's networks (`algo.init_from`): actors (one may initialise all N) and
+        critic and value normaliser; the optimisers stay fresh. `state` is a checkpoint's algo_state, or
+        {"actors": [...]} from a model checkpoint (then the critic stays fresh)."""
+        actors = state["actors"]
+        if len(actors) not in (1, len(self.actors)):
+            raise ValueError(f"init_from {source}: it holds {len(actors)} actors; this run has {len(self.actors)} "
+                             f"(a checkpoint with one actor may initialise them all)")
+        for i, actor in enumerate(self.actors):
+            actor.load_state_dict(actors[i if len(actors) > 1 else 0])
+        critic = state.get("critic")
+        if critic is not None:
+            try:
+                self.critic.load_state_dict(critic)
+            except RuntimeError as exc:
+                raise ValueError(f"init_from {source}: its critic does not fit this run's (algo.critic_input "
+                                 f"must match): {str(exc).splitlines()[0]}") from None
+            if self.value_norm is not None and state.get("value_norm") is not None:
+                self.value_norm.load_state_dict(state["value_norm"])
 
     def parameters_vector(self) -> torch.Tensor:
         """Every trained parameter in one flat tensor (tests compare runs with it)."""

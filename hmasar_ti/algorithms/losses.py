@@ -98,6 +98,13 @@ def policy_stats(logp_new: torch.Tensor, logp_old: torch.Tensor, clip: float) ->
                 "clip_fraction": float(((ratio - 1.0).abs() > clip).float().mean())}
 
 
+def explained_variance(predicted: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
+    """1 - Var(R - V) / Var(R) over all elements (a device scalar): 1 is a perfect critic, 0 one that
+    predicts no better than the mean return, negative a worse one; NaN when the returns are constant."""
+    var = returns.var(correction=0)
+    return torch.where(var > 0, 1 - (returns - predicted).var(correction=0) / var, torch.full_like(var, float("nan")))
+
+
 def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
     """H(x, delta) of eq. 12, elementwise: x^2 / 2 inside [-delta, delta], linear with slope delta outside."""
     ax = x.abs()

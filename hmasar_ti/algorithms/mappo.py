@@ -12,7 +12,6 @@ import torch
 
 from . import register
 from .happo import HAPPO
-from .losses import clipped_surrogate, policy_stats
 
 
 @register("mappo")
@@ -20,9 +19,10 @@ class MAPPO(HAPPO):
     shared_actor = True
 
     def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
-                      adv: torch.Tensor) -> dict[str, float]:
+                      adv: torch.Tensor, diag=None):
         """Simultaneous update. obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N)."""
         a = self.cfg.algo
+        diag = diag if diag is not None else self.diagnostics()
         B, N = actions.shape
         S = obs.shape[-1]
         obs, actions = obs.reshape(B * N, S, S), actions.reshape(B * N)                 # (B*N, S, S), (B*N,)
@@ -30,8 +30,6 @@ class MAPPO(HAPPO):
         actor, opt = self.actors[0], self.actor_opts[0]
         for _ in range(a.ppo_epochs):
             for mb in self._minibatches(B * N):
-                logp, entropy = actor.evaluate_actions(obs[mb], actions[mb])            # (b,), (b,)
-                L_policy = clipped_surrogate(logp, old_logp[mb], adv[mb], a.clip)       # eq. 9, M = A
-                self._step(opt, actor, L_policy - a.entropy_coef * entropy.mean())
-        return {"policy_loss": float(L_policy.detach()), "entropy": float(entropy.mean().detach()),
-                **policy_stats(logp, old_logp[mb], a.clip)}
+                # eq. 9 with M = A; the shared actor's entropy and gradient norm land in the agent-0 columns
+                self._policy_step(actor, opt, obs[mb], actions[mb], old_logp[mb], adv[mb], diag, 0)
+        return diag

@@ -120,7 +120,8 @@ class MASAC:
         return torch.stack([self.actors[i](obs[:, i]) for i in range(N)], 1)
 
     @torch.no_grad()
-    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
+            t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """obs (E, N, S, S) -> actions (E, N), log-probs (E, N), zeros (E, N) (no state values)."""
         logp_all = F.log_softmax(self._logits(obs), -1)                                  # (E, N, 4)
         E, N = logp_all.shape[:2]

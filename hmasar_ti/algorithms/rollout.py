@@ -22,6 +22,8 @@ class Rollout:
     truncated: torch.Tensor  # (T, E) bool              ... at its step limit, without success
     final_obs: torch.Tensor  # (T, E, N, S, S) float32  last obs of the episode that ended at t (valid where dones)
     next_obs: torch.Tensor   # (E, N, S, S) float32     o_T, the observation after the rollout
+    time_frac: torch.Tensor  # (T, E) float32           step / step limit of the episode at o_t (the team critic's time input)
+    next_time_frac: torch.Tensor  # (E,) float32        the same at o_T
 
     @classmethod
     def allocate(cls, steps: int, num_envs: int, num_agents: int, map_size: int, device) -> "Rollout":
@@ -35,7 +37,9 @@ class Rollout:
                    dones=torch.zeros((T, E), dtype=torch.bool, device=device),
                    truncated=torch.zeros((T, E), dtype=torch.bool, device=device),
                    final_obs=torch.zeros((T, E, N, S, S), **f32),
-                   next_obs=torch.zeros((E, N, S, S), **f32))
+                   next_obs=torch.zeros((E, N, S, S), **f32),
+                   time_frac=torch.zeros((T, E), **f32),
+                   next_time_frac=torch.zeros(E, **f32))
 
     @property
     def shape(self) -> tuple[int, int, int]:
