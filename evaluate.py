@@ -9,6 +9,7 @@ hmasar_ti/evaluation.py for the loop and hmasar_ti/policies.py for the policies.
 --robot NAME (a profile of configs/robots/ or a profile YAML) adds per policy a robot-level
 table: the share of feasible steps, the mission time in seconds (minimal step durations, and at the
 fixed robot.step_period_s), turns and the largest end-pose error of the replay (kernels/unicycle.py).
+--render-belief (with --render K) adds the target belief of SPEC 7 to the renders as a heat map.
 --export DIR writes, for the first K episodes (--export-episodes K, else --render K, else 1), each
 agent's timed trajectory (t, x, y, theta, v, omega) as CSV and the true map as a ROS map_server
 .yaml + .pgm pair (hmasar_ti/export.py).
@@ -22,7 +23,8 @@ from pathlib import Path
 
 from hmasar_ti.config import CONFIG_DIR, ConfigError, load_config
 from hmasar_ti.env import EnvError
-from hmasar_ti.evaluation import EvaluationError, evaluate, format_tables, plot_agents, write_json
+from hmasar_ti.evaluation import (EvaluationError, evaluate, evaluate_tables, format_paper_tables, format_tables,
+                                  plot_agents, write_json)
 from hmasar_ti.maps import MapError
 from hmasar_ti.policies import POLICIES, PolicyError
 from hmasar_ti.runtime import DeviceError
@@ -42,7 +44,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", default=str(CONFIG_DIR / "eval.yaml"),
                    help="YAML config (default configs/eval.yaml: the paper's protocol)")
-    p.add_argument("--policy", required=True,
+    p.add_argument("--tables", action="store_true",
+                   help="Tables I and II: every shipped learned model (without and with the hybrid mechanism), "
+                        "frontier, rescue and coordinated, 2 agents, the paper's rows beside ours")
+    p.add_argument("--seeds", type=int, default=1, metavar="K",
+                   help="play every episode K times (eval.seed, eval.seed + 1, ...); intervals resample maps")
+    p.add_argument("--policy",
                    help=f"policy name(s), comma-separated: planners {', '.join(sorted(POLICIES))}, "
                         f"or a learned one (hct, happo, ...) with --checkpoint")
     p.add_argument("--checkpoint", help="checkpoint of the learned policies named in --policy")
@@ -52,6 +59,8 @@ def main(argv=None) -> int:
     p.add_argument("--render", type=int, default=0, metavar="K",
                    help="save a GIF and a final-frame PNG of the first K episodes of every run")
     p.add_argument("--render-dir", help="folder of the renders (default: <out stem>_renders or renders/)")
+    p.add_argument("--render-belief", action="store_true",
+                   help="draw the target belief (SPEC 7, the belief planner's) as a heat map layer in the renders")
     p.add_argument("--robot", metavar="NAME",
                    help="robot-level feasibility with this profile (configs/robots/NAME.yaml, e.g. "
                         "turtlebot3_burger, or a profile YAML path); cell size and step period from robot.*")
@@ -67,22 +76,42 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. eval.agents=[2,3,4,5]")
     args = p.parse_args(argv)
+    if bool(args.tables) == bool(args.policy):
+        p.error("give --policy NAME[,NAME...] or --tables (not both)")
+    if args.seeds < 1:
+        p.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.render < 0:
         p.error(f"--render must be >= 0, got {args.render}")
+    if args.render_belief and not args.render:
+        p.error("--render-belief needs --render K")
     if args.export_episodes is not None and args.export_episodes < 1:
         p.error(f"--export-episodes must be >= 1, got {args.export_episodes}")
     if args.export_episodes is not None and not args.export:
         p.error("--export-episodes needs --export DIR")
     t0 = time.perf_counter()
+    if args.render_belief:
+        from hmasar_ti import rendering
+        rendering.BELIEF_LAYER = True
     try:
         cfg = load_config(args.config, args.overrides)
         out = Path(args.out) if args.out else None
         render_dir = args.render_dir or (out.with_name(out.stem + "_renders") if out else Path("renders"))
+        if args.tables:
+            results, missing = evaluate_tables(cfg, progress=not args.no_progress, seeds=args.seeds,
+                                               notice=lambda msg: print(msg, file=sys.stderr))
+            wall = time.perf_counter() - t0
+            print(format_paper_tables(results, missing))
+            print(f"\nwall time {wall:.1f} s (including start-up and kernel compilation)")
+            if out:
+                write_json(results, out, cfg, {"wall_s": round(wall, 2), "left_out": missing,
+                                                "argv": sys.argv[1:] if argv is None else argv})
+                print(f"wrote {out}")
+            return 0
         results = evaluate(cfg, args.policy.split(","), checkpoint=args.checkpoint, hybrid=args.hybrid,
                            progress=not args.no_progress, render=args.render, render_dir=render_dir,
                            notice=lambda msg: print(msg, file=sys.stderr), robot=args.robot,
                            export_dir=args.export, export_episodes=args.export_episodes,
-                           export_timing=args.export_timing)
+                           export_timing=args.export_timing, seeds=args.seeds)
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

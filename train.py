@@ -5,6 +5,10 @@ hmasar_ti/trainer.py for the loop and hmasar_ti/algorithms/ for HCT and the base
 `python train.py --export runs/<name>/best.pt models/<name>_<scenario>` writes the actor weights,
 config and meta to model.pt there (small; what evaluate.py loads) with the run's config.yaml,
 metrics.csv and curves.png beside it.
+
+`torchrun --standalone --nproc_per_node K train.py --config FILE ...` (or `--resume RUN_DIR`) trains
+with K processes, each stepping its own train.num_envs environments and averaging gradients at every
+optimiser step; only rank 0 writes the run folder (hmasar_ti/distributed.py).
 """
 from __future__ import annotations
 
@@ -15,7 +19,8 @@ import sys
 from pathlib import Path
 
 from hmasar_ti.checkpoint import export_model, load_checkpoint
-from hmasar_ti.config import ConfigError
+from hmasar_ti.config import ConfigError, load_config
+from hmasar_ti.distributed import World, launched_by_torchrun
 from hmasar_ti.trainer import resume, train
 
 
@@ -49,14 +54,24 @@ def main(argv=None) -> int:
         return export(*args.export)
     if bool(args.config) == bool(args.resume):
         p.error("give exactly one of --config FILE or --resume RUN_DIR")
+    world = None
     try:
+        if launched_by_torchrun():   # one process of a torchrun job: join its process group
+            cfg = load_config(Path(args.resume) / "config.yaml" if args.resume else args.config, list(args.overrides))
+            world, _ = World.from_torchrun(cfg.device)
+            world.limit_threads(cfg.train.torch_threads)
         if args.resume:
-            t = resume(args.resume, args.overrides)
+            t = resume(args.resume, args.overrides, world=world)
         else:
-            t = train(args.config, args.overrides, args.run_dir)
+            t = train(args.config, args.overrides, args.run_dir, world=world)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if world is not None:
+            world.close()
+    if world is not None and not world.is_main:
+        return 0
     print(f"{t.run_dir}: {t.iteration} iterations, {t.env_steps} env steps, curriculum E={t.curriculum.e}"
           f"{' (finished)' if t.curriculum.finished else ''}, {t.wall_s:.0f} s")
     return 0

@@ -28,7 +28,7 @@ from hmasar_ti.checkpoint import load_learned  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.trainer import Trainer  # noqa: E402
 
-BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.critic_input=agent",
+BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0", "algo.critic_input=agent",
           "curriculum.window=0", "train.tune_allocator=false"]
 
 

@@ -35,12 +35,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
-BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.critic_input=agent",
-          "train.tune_allocator=false", "algo.batched_act=off"]
+BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0", "algo.critic_input=agent",
+          "train.tune_allocator=false", "algo.batched_act=loop"]
 SETTINGS = {
     "fp32-before": BEFORE,
-    "bf16-only": ["train.precision=bf16", "algo.minibatch_size=0", "algo.num_minibatches=1",
-                  "algo.critic_input=agent", "train.tune_allocator=true", "algo.batched_act=off"],
+    "bf16-only": ["train.precision=bf16", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0",
+                  "algo.critic_input=agent", "train.tune_allocator=true", "algo.batched_act=loop"],
     "defaults": [],
     "defaults-agent": ["algo.critic_input=agent"],
 }

@@ -49,9 +49,10 @@ algo:
   adam_eps: 1.0e-5        # Adam epsilon
   ppo_epochs: 5           # passes over the rollout per agent update
   num_minibatches: 1      # minibatches per pass (1 = the whole rollout at once); used only when minibatch_size is 0
-  minibatch_size: 512     # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); every no-grad pass runs in chunks of it; 0 = num_minibatches equal parts. 512: fastest per sample in bf16 on the 2-core dev box (benchmarks/RESULTS.md)
+  minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = num_minibatches equal parts. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes (benchmarks/RESULTS.md)
+  micro_batch: 512        # samples per forward/backward pass: a minibatch's gradient is accumulated over chunks of this size (same maths, activations in cache), and every no-grad pass runs in such chunks; 0 = the whole minibatch. 512: fastest per sample in bf16 on the 2-core dev box
   critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
-  batched_act: auto       # on: the N actors act in one grouped pass (network.stacked_logits) | off: a loop of N calls | auto: on for CUDA, off on the CPU, where the grouped convolutions measured slower
+  batched_act: auto       # stacked: the N actors act in one grouped pass (network.stacked_logits) | loop: N calls | auto: stacked on CUDA, loop on the CPU, where the grouped pass measured slower
   init_from: ""           # warm start: a checkpoint (train or model) whose actors (one may initialise all N) and critic start this run; optimisers fresh; "" = random init
   normalize_advantages: true  # normalise A_pi over the rollout before eq. 10
   share_actor: false      # true: one actor for all agents (MAPPO-style) | false: one per agent (HAPPO/HCT)
@@ -110,6 +111,7 @@ train:
   progress: true          # tqdm progress bar on stderr
   plot_every: 50          # iterations between redraws of the learning-curve PNG (also at every checkpoint and the end)
   fallback_maps: "generated:1024:0"  # trained on instead (with a notice) when maps.source names a file that is absent; "" = error
+  tensorboard: false      # true: also write every metrics.csv row as TensorBoard scalars to runs/<name>/tb/ (tensorboard is in the marl extra)
 
 robot:
   profile: turtlebot3_burger  # robot-level check: a profile name in configs/robots/ (turtlebot3_burger, turtlebot3_waffle_pi) or a path to a profile YAML
@@ -119,7 +121,7 @@ robot:
 
 eval:                     # evaluate.py (SPEC 5, 8); the evaluation always runs env.collision: forbid
   maps: "../shared/maps/dungeon_train.npz:5413:5663"  # any load_maps source; relative paths are taken from the repo root
-  fallback_maps: "generated:250:1"  # used (with a notice) when eval.maps names a file that is absent; "" = error instead
+  fallback_maps: "generated:250:1"  # used (with a notice) when the shipped default eval.maps names a file that is absent (an eval.maps you set that is absent is an error); "" = error instead
   episodes: 250           # episode i runs on map i of the set (must not exceed the set unless cycle_maps)
   cycle_maps: false       # true: more episodes than maps cycle through the set (episode i on map i mod M)
   scenarios: [alpha, beta]  # env.scenario values to evaluate, each a table
@@ -141,3 +143,9 @@ planner:                  # the classical planners of hmasar_ti/policies.py
   hysteresis: 10.0        # coordinated: utility bonus of an agent's previous goal (against dithering), in unknown-cell units
   rank_cost: 20.0         # coordinated: utility lost per teammate that is nearer (by path) to the goal (MinPos-style split), in unknown-cell units
   avoid_agents: true      # coordinated: plan around cells that teammates stand on
+  belief_radius: 4        # belief: Chebyshev radius of the window whose belief mass a goal cell is worth (what an agent there sees)
+  belief_offset: 4        # belief: utility = gain / (path length + this many steps), so a goal next to the agent is not worth infinitely much
+  belief_unknown_weight: 1.0  # belief: weight of the belief mass on unknown cells in a frontier goal's window (the area behind the frontier)
+  belief_explore: 0.03    # belief: expected targets credited per unknown frontier-side cell in a frontier goal's window (drives exploration while no target exists)
+  belief_hysteresis: 0.2  # belief: utility factor 1 + this for an agent's previous goal (against dithering)
+  belief_rank_cost: 0.0   # belief: utility factor lost per teammate nearer (by path) to the goal (MinPos-style split)

@@ -13,6 +13,7 @@ algo:
   teacher_floor: 0.0       # ... to 0: from then on plain DAgger, the learner acts and the teacher labels
   imitation_target: path   # every move on a shortest path to the teacher's goal (see README: measured against `action`)
   imitation_epochs: 4      # 32 gradient steps of 512 samples per iteration, drawn from the buffer
+  minibatch_size: 512
   imitation_buffer: 65536  # environment steps of labelled states (x 2 agents x 3,600 bytes = 472 MB at 60x60)
   probe_envs: 8            # learner-alone environments: the learner-alone success rate and the accuracy on its own states
   value_epochs: 2

@@ -150,8 +150,9 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "algo.ppo_epochs": _int_range(1, 1000),
     "algo.num_minibatches": _int_range(1),
     "algo.minibatch_size": _int_range(0),
+    "algo.micro_batch": _int_range(0),
     "algo.critic_input": _choice("agent", "team"),
-    "algo.batched_act": _choice("auto", "on", "off"),
+    "algo.batched_act": _choice("auto", "stacked", "loop"),
     "algo.init_from": lambda v: None if isinstance(v, str) else "a checkpoint path ('' = none)",
     "algo.teacher": _string,
     "algo.teacher_decay": _int_range(0),
@@ -219,6 +220,12 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "planner.hysteresis": _float_range(0.0, 1000.0),
     "planner.stale_distance_cost": _float_range(0.0, 1000.0),
     "planner.rank_cost": _float_range(0.0, 1000.0),
+    "planner.belief_radius": _int_range(0, MAX_VIEW_RADIUS),
+    "planner.belief_offset": _int_range(1, 10_000),
+    "planner.belief_unknown_weight": _float_range(0.0, 10.0),
+    "planner.belief_explore": _float_range(0.0, 0.1),
+    "planner.belief_hysteresis": _float_range(0.0, 1.0),
+    "planner.belief_rank_cost": _float_range(0.0, 1.0),
 }
 
 

@@ -23,6 +23,7 @@ from kernels import movement, observation, paths, reward, targets, timestamps, v
 from .config import Config
 from .runtime import init_taichi
 
+INDEX_LIMIT = 2 ** 31   # flat cell indices over (E, N, H, W) are int32 in the kernels
 MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int32)  # action -> (d_row, d_col)
 
 
@@ -75,6 +76,11 @@ class SearchEnv:
         self.alpha = env.scenario == "alpha"
         radii = env.view_radius if isinstance(env.view_radius, list) else [env.view_radius]
         self.max_radius = max(radii)
+        # the kernels index the (E, N, H*W) scratch and observation rows with int32 flat indices
+        if E * N * S * S >= INDEX_LIMIT:
+            raise EnvError(f"num_envs={E} x env.num_agents={N} x env.map_size^2={S * S} = {E * N * S * S:,} cells "
+                           f"reaches the kernels' int32 index limit of 2^31 = {INDEX_LIMIT:,}; at this agent count "
+                           f"and map size at most {(INDEX_LIMIT - 1) // (N * S * S):,} environments fit")
 
         source = getattr(maps, "source", "maps")
         walls = _pad_maps(maps.walls, S, source)

@@ -46,6 +46,7 @@ import torch
 
 from .config import Config, ConfigError
 from .env import SearchEnv
+from .intervals import differs, metric_intervals
 from .maps import MapError, MapSet, load_maps
 from .policies import PolicyError, make_policy
 from .robot import RUN_KEYS, RobotProfile, load_robot
@@ -91,14 +92,26 @@ def _resolve_file(text: str, root: Path) -> tuple[Path, str]:
     return path, suffix
 
 
+def shipped_eval_maps() -> str:
+    """eval.maps as configs/default.yaml ships it: the one source that may fall back."""
+    from .config import DEFAULT_CONFIG
+    import yaml
+    return str(yaml.safe_load(DEFAULT_CONFIG.read_text())["eval"]["maps"])
+
+
 def resolve_maps(cfg: Config, root: Path = REPO_ROOT, notice: Callable[[str], None] = print) -> MapSet:
-    """The evaluation map set: eval.maps (relative paths from the repo root), or eval.fallback_maps
-    with a notice when eval.maps names a file that does not exist."""
+    """The evaluation map set: eval.maps (relative paths from the repo root). Where that file does
+    not exist, eval.fallback_maps is used with a notice only if eval.maps is the shipped default
+    (a checkout without ../shared); a source the user named (on the command line or in a config)
+    that does not exist is an EvaluationError naming the path, never a silent change of workload."""
     source = cfg.eval.maps
     size, largest = cfg.env.map_size, cfg.maps.largest_region
     if not source.startswith("generated:"):
         path, suffix = _resolve_file(source, root)
         if not path.exists():
+            if source != shipped_eval_maps():
+                raise EvaluationError(f"eval.maps = {source!r}: map file {path} does not exist (eval.fallback_maps "
+                                      f"only stands in for the shipped default {shipped_eval_maps()!r})")
             fallback = cfg.eval.fallback_maps
             if not fallback:
                 raise EvaluationError(f"eval.maps = {source!r}: {path} does not exist (and eval.fallback_maps is "
@@ -147,10 +160,12 @@ class RunResult:
     metrics: dict = field(default_factory=dict)
     positions: torch.Tensor | None = None   # (record, max_steps + 1, N, 2) int32 cells of the first episodes
     robot: dict | None = None               # robot-level numbers (robot.summarize_episodes) with --robot
+    seeds: int = 1                          # each map played this many times (eval.seed, eval.seed + 1, ...)
 
     def row(self, extra: dict | None = None) -> dict:
         out = {"policy": self.policy, "scenario": self.scenario, "agents": self.agents, "episodes": self.episodes,
-               **self.metrics, "wall_s": round(self.wall_s, 3),
+               "seeds": self.seeds, **{k: list(v) if isinstance(v, tuple) else v for k, v in self.metrics.items()},
+               "wall_s": round(self.wall_s, 3),
                "episode_steps": self.steps.tolist(), "episode_found": self.found.tolist()}
         if self.robot is not None:
             out.update({k: self.robot[k] for k in ROBOT_KEYS})
@@ -237,6 +252,7 @@ def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None
     if (res.steps < 0).any():
         raise RuntimeError(f"evaluation of {name!r}: episodes {np.flatnonzero(res.steps < 0)[:5]} never finished")
     res.metrics = compute_metrics(res.steps, res.found, res.success)
+    res.metrics.update(metric_intervals(res.steps, res.found, res.success))
     if tracker is not None:
         res.robot = tracker.episode_summary(episodes)
     return res
@@ -247,7 +263,7 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
              progress: bool = True, render: int = 0, render_dir: str | os.PathLike | None = None,
              maps: MapSet | None = None, notice: Callable[[str], None] = print, robot: str | bool | None = None,
              export_dir: str | os.PathLike | None = None, export_episodes: int | None = None,
-             export_timing: str = "period") -> list[RunResult]:
+             export_timing: str = "period", seeds: int = 1) -> list[RunResult]:
     """Every (scenario, agents, policy) of cfg.eval; returns one RunResult each (metrics filled).
 
     robot: a profile name or file (True: cfg.robot.profile) to track every step at the robot level
@@ -256,6 +272,8 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
     hmasar_ti.export; the trajectories use the `robot` profile, else cfg.robot.profile).
     """
     names = [p.strip() for p in policies if p.strip()]
+    if int(seeds) < 1:
+        raise EvaluationError(f"--seeds must be >= 1, got {seeds}")
     if not names:
         raise PolicyError("no policy given (--policy NAME[,NAME...])")
     profile = None
@@ -287,7 +305,7 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=cfg.eval.episodes * len(scenarios) * len(agent_counts) * len(names), unit="ep",
+        bar = tqdm(total=cfg.eval.episodes * len(scenarios) * len(agent_counts) * len(names) * int(seeds), unit="ep",
                    desc="evaluate", dynamic_ncols=True)
     results = []
     try:
@@ -300,6 +318,14 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
                     if bar is not None:
                         bar.set_postfix_str(f"{label} {scenario} N={agents}")
                     res = run_episodes(run_cfg, maps, policy, label, bar, record=record, robot=profile)
+                    if int(seeds) > 1:
+                        more = []
+                        for k in range(1, int(seeds)):
+                            seed_cfg = copy.deepcopy(run_cfg)
+                            seed_cfg.eval["seed"] = int(cfg.eval.seed) + k
+                            more.append(run_episodes(seed_cfg, maps, _make(name, seed_cfg, checkpoint, hybrid), label,
+                                                     bar, robot=profile))
+                        res = merge_seeds(res, more)
                     results.append(res)
                     if render:
                         from .rendering import render_episodes
@@ -314,6 +340,22 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
     return results
 
 
+def merge_seeds(first: RunResult, more: Sequence[RunResult]) -> RunResult:
+    """One result over several seeds of the same episodes: the episodes concatenated seed after seed,
+    the metrics over all of them, the ASC / AFT intervals resampling maps (an episode's index is its map)."""
+    runs = [first, *more]
+    steps = np.concatenate([r.steps for r in runs])
+    found = np.concatenate([r.found for r in runs])
+    success = np.concatenate([r.success for r in runs])
+    groups = np.tile(np.arange(first.episodes), len(runs))
+    merged = RunResult(first.policy, first.scenario, first.agents, first.episodes * len(runs), steps, found, success,
+                       sum(r.wall_s for r in runs), first.actions, positions=first.positions, robot=first.robot,
+                       seeds=len(runs))
+    merged.metrics = compute_metrics(steps, found, success)
+    merged.metrics.update(metric_intervals(steps, found, success, groups=groups))
+    return merged
+
+
 def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | None):
     from .policies import POLICIES
     if checkpoint is None and name not in POLICIES:  # learned policy, no --checkpoint: the shipped model
@@ -323,6 +365,74 @@ def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | Non
             raise PolicyError(missing_model_message(name, run_cfg))
         checkpoint = str(shipped) if shipped.is_file() else None
     return make_policy(name, run_cfg, None if name in POLICIES else checkpoint, hybrid)
+
+
+# ---------------------------------------------------------------- Tables I and II
+TABLE_PLANNERS = ("frontier", "rescue", "coordinated")
+# the paper's rows (SPEC 6): SR (%), ASC, AFT, 2 agents, 250 test maps
+PAPER_ROWS = {
+    "alpha": {"HMA-SAR": (97.61, 125.91, 5.96), "HAPPO": (82.07, 173.37, 5.62), "HAPPO-NC": (80.48, 177.62, 5.65),
+              "MASAC": (76.49, 195.01, 5.57), "MAPPO": (75.70, 188.49, 5.53), "Frontier": (23.90, 213.26, 3.68)},
+    "beta": {"HMA-SAR": (80.88, 185.04, 5.68), "HAPPO": (55.78, 213.29, 4.71), "HAPPO-NC": (39.84, 227.97, 5.08),
+             "MASAC": (25.90, 239.74, 4.10), "MAPPO": (22.31, 242.33, 4.04), "Frontier": (1.20, 249.57, 0.96)},
+}
+PAPER_NAME = {"hct+hybrid": "HMA-SAR", "happo": "HAPPO", "happo_nc": "HAPPO-NC", "masac": "MASAC", "mappo": "MAPPO",
+              "frontier": "Frontier"}
+
+
+def evaluate_tables(cfg: Config, progress: bool = True, notice: Callable[[str], None] = print,
+                    seeds: int = 1, maps: MapSet | None = None) -> tuple[list[RunResult], list[str]]:
+    """Tables I and II: every learned algorithm with a shipped 2-agent model in every evaluated scenario,
+    without and with the hybrid mechanism, plus the planners; 2 agents. Returns the results and the
+    learned algorithms left out for want of a model (each with the reason)."""
+    from .checkpoint import LEARNED_POLICIES, default_model_path, missing_model_message
+    cfg = copy.deepcopy(cfg)
+    cfg.eval["agents"] = [2]
+    if maps is None:
+        maps = resolve_maps(cfg, notice=notice)
+    scenarios = as_list(cfg.eval.scenarios)
+    learned, missing = [], []
+    for name in LEARNED_POLICIES:
+        absent = [s for s in scenarios if not default_model_path(name, run_config(cfg, s, 2)).is_file()]
+        if absent:
+            missing.append(missing_model_message(name, run_config(cfg, absent[0], 2)))
+        else:
+            learned.append(name)
+    kw = dict(progress=progress, notice=notice, seeds=seeds, maps=maps)
+    results = evaluate(cfg, list(TABLE_PLANNERS), hybrid=False, **kw)
+    if learned:
+        results += evaluate(cfg, learned, hybrid=False, **kw) + evaluate(cfg, learned, hybrid=True, **kw)
+    return results, missing
+
+
+def format_paper_tables(results: Sequence[RunResult], missing: Sequence[str] = ()) -> str:
+    """Table I (alpha) and Table II (beta): our rows with 95 % intervals, the paper's rows beside them."""
+    out = []
+    for scenario, title in (("alpha", "Table I (scenario alpha)"), ("beta", "Table II (scenario beta)")):
+        rows = [r for r in results if r.scenario == scenario and r.agents == 2]
+        if not rows:
+            continue
+        width = max(14, *(len(r.policy) for r in rows))
+        lines = [f"{title}: 2 agents, {rows[0].episodes} episodes" + (f" ({rows[0].seeds} seeds per map)"
+                                                                         if rows[0].seeds > 1 else ""),
+                 f"{'Algorithm':<{width}}  {'SR (%)':>7}  {'SR 95% CI':>13}  {'ASC':>7}  {'ASC 95% CI':>15}  "
+                 f"{'AFT':>5}   {'paper row':<9}  {'SR':>6}  {'ASC':>7}  {'AFT':>5}"]
+        for r in rows:
+            m = r.metrics
+            paper = PAPER_NAME.get(r.policy)
+            ref = PAPER_ROWS[scenario].get(paper) if paper else None
+            tail = f"   {paper:<9}  {ref[0]:6.2f}  {ref[1]:7.2f}  {ref[2]:5.2f}" if ref else ""
+            lines.append(f"{_sr_asc(r, width)}  {m['AFT']:5.2f}{tail}")
+        shown = {PAPER_NAME.get(r.policy) for r in rows}
+        for paper, ref in PAPER_ROWS[scenario].items():
+            if paper not in shown:
+                lines.append(f"{'(no model)':<{width}}  {'':>7}  {'':>13}  {'':>7}  {'':>15}  {'':>5}   "
+                             f"{paper:<9}  {ref[0]:6.2f}  {ref[1]:7.2f}  {ref[2]:5.2f}")
+        lines += _difference_line(rows)
+        out.append("\n".join(lines))
+    if missing:
+        out.append("left out: " + "; ".join(missing))
+    return "\n\n".join(out)
 
 
 # ---------------------------------------------------------------- reporting
@@ -338,17 +448,53 @@ def format_tables(results: Sequence[RunResult], cfg: Config | None = None) -> st
         head = f"Scenario {scenario}: {agents} agents, {rows[0].episodes} episodes"
         if cfg is not None:
             head += f", max {cfg.eval.max_steps} steps, seed {cfg.eval.seed}"
+        if rows[0].seeds > 1:
+            head += f", {rows[0].seeds} seeds per map"
         width = max(9, *(len(r.policy) for r in rows))
-        lines = [head, f"{'Algorithm':<{width}}  {'SR (%)':>7}  {'ASC':>7}  {'VSC':>9}  {'AFT':>5}  {'VFT':>5}"]
+        lines = [head, f"{'Algorithm':<{width}}  {'SR (%)':>7}  {'SR 95% CI':>13}  {'ASC':>7}  {'ASC 95% CI':>15}  "
+                       f"{'VSC':>9}  {'AFT':>5}  {'VFT':>5}"]
         for r in rows:
             m = r.metrics
-            lines.append(f"{r.policy:<{width}}  {m['SR']:7.2f}  {m['ASC']:7.2f}  {m['VSC']:9.2f}  {m['AFT']:5.2f}  "
-                         f"{m['VFT']:5.2f}")
+            lines.append(f"{_sr_asc(r, width)}  {m['VSC']:9.2f}  {m['AFT']:5.2f}  {m['VFT']:5.2f}")
+        lines += _difference_line(rows)
         out.append("\n".join(lines))
         robot_rows = [r for r in rows if r.robot is not None]
         if robot_rows:
             out.append(format_robot_table(robot_rows, width))
     return "\n\n".join(out)
+
+
+def _ci(ci, width: int) -> str:
+    return f"{'':>{width}}" if ci is None else f"{f'[{ci[0]:.1f}, {ci[1]:.1f}]':>{width}}"
+
+
+def _sr_asc(r: RunResult, width: int) -> str:
+    """A row's name, SR and ASC with their 95 % intervals."""
+    m = r.metrics
+    return (f"{r.policy:<{width}}  {m['SR']:7.2f}  {_ci(m.get('SR_ci'), 13)}  {m['ASC']:7.2f}  "
+            f"{_ci(m.get('ASC_ci'), 15)}")
+
+
+def _difference_line(rows: Sequence[RunResult]) -> list[str]:
+    notes = real_differences(rows)
+    return ["differences the 95 % intervals call real: " + "; ".join(notes)] if notes else []
+
+
+def real_differences(rows: Sequence[RunResult]) -> list[str]:
+    """'a > b' for every pair of rows whose SR intervals are apart (higher first), and 'a < b' for ASC
+    (fewer steps first): the gaps that are real at 95 % (intervals.differs)."""
+    notes = []
+    for key, better in (("SR", max), ("ASC", min)):
+        pairs = []
+        for i, a in enumerate(rows):
+            for b in rows[i + 1:]:
+                ca, cb = a.metrics.get(f"{key}_ci"), b.metrics.get(f"{key}_ci")
+                if ca is not None and cb is not None and differs(ca, cb):
+                    hi, lo = (a, b) if better(a.metrics[key], b.metrics[key]) == a.metrics[key] else (b, a)
+                    pairs.append(f"{hi.policy} {'>' if key == 'SR' else '<'} {lo.policy}")
+        if pairs:
+            notes.append(f"{key}: " + ", ".join(pairs))
+    return notes
 
 
 def _pct(x: float | None) -> str:

@@ -25,6 +25,13 @@ Registered planners (`POLICIES`, `make_policy(name, cfg)`):
   teammate nearer to the goal, plus a hysteresis bonus for the previous goal. Frontiers first;
   once the map is explored the team spreads over the stalest regions. Paths avoid teammates'
   cells. Parameters under `planner.*`.
+* `belief`: search guided by the target belief of SPEC 7 (kernels/belief.py, one launch per step:
+  diffusion by the targets' random walk, the team's negative observations, the scenario's prior),
+  with a greedy coordinated assignment of goals by expected targets found per step of travel
+  (kernels/belief_search.py): belief mass in view of the goal, plus at frontier cells the mass of
+  the unknown area behind them, over path length + `planner.belief_offset`, minus what teammates'
+  goals cover. Re-planned every step, since the belief moves every step. Parameters
+  `planner.belief_*`.
 
 `Hybrid(policy, cfg)` is the hybrid decision mechanism of SPEC 4 around any policy: an agent whose
 cell occurs `hybrid.repeat_count` times in its last `hybrid.window` positions hands over to the
@@ -42,7 +49,7 @@ from typing import Callable
 
 import torch
 
-from kernels import coordination, paths, rescue, sampling
+from kernels import belief, belief_search, coordination, paths, rescue, sampling
 
 from .config import Config
 
@@ -193,6 +200,62 @@ class CoordinatedPolicy(Policy):
         coordination.coordinated_actions(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
                                          self.active(env), env.bfs_dist, env.bfs_queue, self.integral, self.state,
                                          self.actions, env.seed, env.cfg.env.stale_steps, *self._params)
+        return self.actions
+
+
+class TargetBelief:
+    """The target belief of SPEC 7 for one environment batch (kernels/belief.py): `update(env, active)`
+    once per step after env.step; `belief` (E, H, W) float32 is the expected number of missing targets
+    per cell. Used by the `belief` planner and by `--render-belief`."""
+
+    def __init__(self, env):
+        E, S = env.num_envs, env.map_size
+        f32 = dict(dtype=torch.float32, device=env.device)
+        self.belief = torch.zeros((E, S, S), **f32)
+        self._scratch = torch.zeros((E, S, S), **f32)
+        self._scale = torch.zeros(E, **f32)
+        self.state = torch.full((E, belief.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+        c = env.cfg.env
+        self._params = (int(env.num_targets), int(env.alpha), float(c.beta_spawn), int(c.beta_min_explored),
+                        int(c.target_exclusion_radius))
+
+    def update(self, env, active: torch.Tensor) -> torch.Tensor:
+        belief.update_belief(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos, env.spawned,
+                             env.found, active, self.belief, self._scratch, self.state, self._scale, *self._params)
+        return self.belief
+
+
+@register_policy("belief")
+class BeliefPolicy(Policy):
+    """Goals by expected targets found per step of travel under the target belief (kernels/belief_search.py)."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        E, N, S = env.num_envs, env.num_agents, env.map_size
+        self.tracker = TargetBelief(env)
+        self.state = torch.full((E, N, belief_search.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+        self.integral = torch.zeros((E, belief_search.LAYERS * (S + 1) * (S + 1)), dtype=torch.int32,
+                                    device=env.device)
+        p = self.cfg.planner
+        self._params = (int(p.belief_radius), int(p.belief_offset), round(p.belief_unknown_weight * 1000),
+                        round(p.belief_explore * belief_search.MASS_UNIT), round(p.belief_hysteresis * 1000),
+                        round(p.belief_rank_cost * 1000), 1)
+
+    @property
+    def belief(self) -> torch.Tensor:
+        return self.tracker.belief
+
+    @property
+    def goal(self) -> torch.Tensor:
+        return self.state[..., belief_search.GOAL]
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        active = self.active(env)
+        self.tracker.update(env, active)
+        belief_search.belief_actions(env.known, self.tracker.belief, env.step_count, env.episode, env.agent_pos,
+                                     active, env.bfs_dist, env.bfs_queue, self.integral, self.state, self.actions,
+                                     env.seed, *self._params)
         return self.actions
 
 

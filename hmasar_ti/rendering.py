@@ -8,7 +8,12 @@ What a frame shows (one square per cell, cropped to the map's free area plus a o
 * every agent's trail (its positions so far) as a line in its own colour, the agent as a disc;
 * active targets as red discs, found targets as hollow red rings where they stood in the frame
   before (a target moves at most one cell in the step it is found);
-* a header with the policy, scenario, episode, step and targets found.
+* a header with the policy, scenario, episode, step and targets found;
+* with the belief layer (`render_episodes(..., belief=True)`, `evaluate.py --render-belief`): the
+  target belief of SPEC 7 (kernels/belief.py, the one the `belief` planner plans on; any policy's
+  episode can be shown with it, since the belief depends only on what the team observed) as a
+  violet heat map over the known free and unknown cells, shaded by the cell's share of the frame's
+  largest value (square root, so that a thin spread of mass stays visible).
 
 The evaluation records the actions of the episodes to draw; `render_episodes` replays them in a
 SearchEnv of its own (an episode's course depends only on the seed, its index and its actions, so
@@ -26,6 +31,8 @@ from PIL import Image, ImageDraw, ImageFont
 
 from .env import SearchEnv
 
+BELIEF_LAYER = False   # default of render_episodes(belief=None): evaluate.py --render-belief sets it
+
 AGENT_COLOURS = ((31, 119, 180), (214, 39, 160), (44, 160, 44), (23, 190, 207), (148, 103, 189),
                  (140, 86, 75), (188, 189, 34), (30, 30, 140))
 TARGET_COLOUR = (220, 30, 30)
@@ -34,6 +41,7 @@ STALE = np.array((245, 180, 90), np.float32)
 UNKNOWN_FREE = (150, 150, 150)
 UNKNOWN_WALL = (75, 75, 75)
 KNOWN_WALL = (15, 15, 15)
+HEAT = np.array((110, 20, 170), np.float32)
 TAU_MAX = 0.3
 
 
@@ -47,10 +55,13 @@ class _ReplayEnv(SearchEnv):
             super()._start(mask)
 
 
-def _frame_state(env: SearchEnv, e: int) -> dict:
-    return {"known": env.known[e].cpu().numpy().copy(), "last_seen": env.last_seen[e].cpu().numpy().copy(),
-            "agents": env.agent_pos[e].cpu().numpy().copy(), "targets": env.target_pos[e].cpu().numpy().copy(),
-            "step": int(env.step_count[e]), "found": int(env.found[e])}
+def _frame_state(env: SearchEnv, e: int, belief=None) -> dict:
+    out = {"known": env.known[e].cpu().numpy().copy(), "last_seen": env.last_seen[e].cpu().numpy().copy(),
+           "agents": env.agent_pos[e].cpu().numpy().copy(), "targets": env.target_pos[e].cpu().numpy().copy(),
+           "step": int(env.step_count[e]), "found": int(env.found[e])}
+    if belief is not None:
+        out["belief"] = belief.belief[e].cpu().numpy().copy()
+    return out
 
 
 def crop_box(walls: np.ndarray, margin: int = 1) -> tuple[int, int, int, int]:
@@ -77,6 +88,12 @@ def draw_frame(walls: np.ndarray, state: dict, trails: list, found_at: list, tit
     tau = TAU_MAX * np.minimum(1.0, (state["step"] - last_seen).clip(0) / float(stale_steps))
     shade = FRESH[None, None, :] + (STALE - FRESH)[None, None, :] * (tau / TAU_MAX)[..., None]
     rgb[free] = shade[free].round().astype(np.uint8)
+    if "belief" in state:
+        bel = state["belief"][r0:r1, c0:c1]
+        top = float(bel.max())
+        if top > 0:
+            share = 0.8 * np.sqrt(np.clip(bel / top, 0.0, 1.0))[..., None]   # the map still shows through
+            rgb[:] = (rgb * (1 - share) + HEAT * share).round().astype(np.uint8)
     header = 16
     img = Image.fromarray(rgb).resize((w * cell, h * cell), Image.NEAREST)
     canvas = Image.new("RGB", (w * cell, h * cell + header), (255, 255, 255))
@@ -107,9 +124,11 @@ def draw_frame(walls: np.ndarray, state: dict, trails: list, found_at: list, tit
     return canvas
 
 
-def _legend(img: Image.Image, num_agents: int) -> Image.Image:
+def _legend(img: Image.Image, num_agents: int, belief: bool = False) -> Image.Image:
     """The final-frame picture with a legend strip below."""
     items = [(AGENT_COLOURS[a % len(AGENT_COLOURS)], f"agent {a}", "disc") for a in range(num_agents)]
+    if belief:
+        items.append((tuple(HEAT.astype(int)), "belief (max of frame)", "box"))
     items += [(TARGET_COLOUR, "active target", "disc"), (TARGET_COLOUR, "found target", "ring"),
               (tuple(FRESH.astype(int)), "known free, tau 0", "box"), (tuple(STALE.astype(int)), "tau 0.3", "box"),
               (KNOWN_WALL, "known wall", "box"), (UNKNOWN_FREE, "unseen free", "box"),
@@ -146,9 +165,10 @@ def _save(img_or_frames, path: Path, **kw) -> None:
 
 
 def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: int = 420, png_px: int = 720,
-                    frame_ms: int = 80) -> list[Path]:
+                    frame_ms: int = 80, belief: bool | None = None) -> list[Path]:
     """Replay the first `count` episodes of an evaluation run (`result.actions`) and write
-    `<policy>_<scenario>_<N>a_ep<i>.gif` and `.png` for each into out_dir; returns the paths."""
+    `<policy>_<scenario>_<N>a_ep<i>.gif` and `.png` for each into out_dir; returns the paths.
+    belief: draw the target-belief layer (None: the module's BELIEF_LAYER)."""
     count = min(int(count), result.episodes)
     if count <= 0 or result.actions is None:
         return []
@@ -159,6 +179,11 @@ def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: in
                      history_len=int(run_cfg.hybrid.window))
     env.reset()
     env.hold = True
+    tracker = None
+    if BELIEF_LAYER if belief is None else belief:
+        from .policies import TargetBelief
+        tracker = TargetBelief(env)
+        tracker.update(env, env.all_envs)
     walls_all = np.asarray(maps.walls)
     size = env.map_size
     walls = []
@@ -167,7 +192,7 @@ def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: in
         src = walls_all[i % len(walls_all)]
         wmap[:src.shape[0], :src.shape[1]] = src != 0
         walls.append(wmap)
-    states = [[_frame_state(env, i)] for i in range(count)]
+    states = [[_frame_state(env, i, tracker)] for i in range(count)]
     finished = np.zeros(count, bool)
     actions = result.actions.to(env.device)
     for t in range(int(run_cfg.env.max_steps)):
@@ -175,8 +200,10 @@ def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: in
             break
         _, _, done, _ = env.step(actions[:count, t].contiguous())
         done = done.cpu().numpy()
+        if tracker is not None:
+            tracker.update(env, env.all_envs)
         for i in np.flatnonzero(~finished):
-            states[i].append(_frame_state(env, i))
+            states[i].append(_frame_state(env, i, tracker))
         finished |= done
     tag = f"{result.policy}_{result.scenario}_{result.agents}a".replace("+", "-")
     written = []
@@ -209,6 +236,6 @@ def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: in
         png = out_dir / f"{tag}_ep{i:04d}.png"
         frames += [frames[-1]] * 10   # hold the last frame a moment
         _save(frames, gif, duration=frame_ms)
-        _save(_legend(final, env.num_agents), png)
+        _save(_legend(final, env.num_agents, tracker is not None), png)
         written += [gif, png]
     return written

@@ -12,6 +12,10 @@ Per step nothing crosses between host and device: episode statistics accumulate 
 tensors and are read once per iteration. A run folder `runs/<train.name>/` holds config.yaml (the
 merged config), metrics.csv, curves.png, last.pt (full state, for --resume) and best.pt.
 
+Under torchrun (`world`, hmasar_ti/distributed.py) every rank runs this loop on its own environments;
+gradients are averaged at every optimiser step, the curriculum decides on rank 0, and only rank 0
+writes the run folder. `train.tensorboard` also writes every metrics row to runs/<name>/tb/.
+
 Reproducibility: network initialisation comes from torch.manual_seed(train.seed), every random
 draw of the trainer and algorithm from one torch.Generator seeded with train.seed, and the env's
 from its counter-based streams (SPEC 1). A checkpoint holds the env's state tensors, the
@@ -80,26 +84,34 @@ def load_env_state(env: SearchEnv, state: dict) -> None:
 
 
 class Trainer:
-    def __init__(self, cfg: Config, run_dir: str | os.PathLike | None = None, maps=None, resume: bool = False):
+    def __init__(self, cfg: Config, run_dir: str | os.PathLike | None = None, maps=None, resume: bool = False,
+                 world=None):
         self.cfg = cfg
         tr = cfg.train
+        self.world = world                      # hmasar_ti.distributed.World under torchrun, None in one process
+        self.main = world is None or world.is_main   # only the main process writes the run folder
         if tr.torch_threads:
             torch.set_num_threads(tr.torch_threads)
         if tr.tune_allocator:
             tune_host_allocator()
         self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / tr.name
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(tr.seed)
         self.maps = maps if maps is not None else _maps_for(cfg)
         self.env = SearchEnv(cfg, self.maps, tr.num_envs, seed=tr.seed, device=cfg.device)
         self.device = dev = self.env.device
         self.gen = torch.Generator(device=dev)
-        self.gen.manual_seed(tr.seed)
+        self.gen.manual_seed(tr.seed if world is None else world.generator_seed(tr.seed))
         self.algo = get_algorithm(cfg.algo.name)(cfg, dev, self.gen)
+        if world is not None:
+            world.bind(self.algo)                # gradients averaged over the ranks; rank 0's initial networks
         if hasattr(self.algo, "bind_env"):       # algorithms that read the env itself (imitate's teacher)
             self.algo.bind_env(self.env)
         self.fields = METRIC_FIELDS + [k for k in getattr(self.algo, "extra_fields", list)() if k not in METRIC_FIELDS]
-        if hasattr(self.algo, "precision") and tr.progress:
+        if world is not None:
+            self.fields.append("world_size")
+        if hasattr(self.algo, "precision") and tr.progress and self.main:
             print(f"{tr.name}: {describe_precision(self.algo.precision, dev)}", file=sys.stderr)
         self.curriculum = Curriculum.from_config(cfg)
         E, N, S, T = tr.num_envs, cfg.env.num_agents, cfg.env.map_size, cfg.algo.rollout_steps
@@ -114,15 +126,21 @@ class Trainer:
         self.best_score: tuple | None = None
         self._best_pending = False
         self.rows: list[dict] = []
+        self.tb = None
         if resume:
             self._resume()
         else:
             if cfg.algo.init_from:
                 self._warm_start(cfg.algo.init_from)
+                if world is not None:
+                    world.bind(self.algo)
             self.env.set_step_limits(*self.curriculum.step_limit_range())
-            self.env.reset()
-            save_config(cfg, self.run_dir / "config.yaml")
-            self._write_metrics_header()
+            self.env.reset(0 if world is None else world.first_episode())   # torchrun: disjoint episodes per rank
+            if self.main:
+                save_config(cfg, self.run_dir / "config.yaml")
+                self._write_metrics_header()
+        if tr.tensorboard and self.main:
+            self.tb = _tensorboard_writer(self.run_dir / "tb", purge_step=self.env_steps + 1 if resume else None)
 
     # ------------------------------------------------------------------ the loop
     def collect(self) -> None:
@@ -167,9 +185,12 @@ class Trainer:
         upd = self.algo.update(self.buf)
         t2 = time.perf_counter()
         E, T = cfg.train.num_envs, cfg.algo.rollout_steps
+        W = 1 if self.world is None else self.world.size   # torchrun: every rank's steps count
         self.iteration += 1
-        self.env_steps += E * T
+        self.env_steps += E * T * W
         self.wall_s += t2 - t0
+        if self.world is not None:
+            self.world.sum_(self.stats)                      # the episode statistics of every rank
         # one read per iteration: the statistics, then which (t, e) ended an episode and its return
         ended = self.buf.dones.reshape(-1).double()
         host = torch.cat([self.stats, ended, self.finished_returns.reshape(-1)]).tolist()
@@ -181,11 +202,15 @@ class Trainer:
         row_e = self.curriculum.e if self.curriculum.enabled else self.cfg.env.max_steps
         lo, hi = self.env.limit_lo, self.env.limit_hi
         counted_before = self.curriculum.iterations
-        if self.curriculum.observe(returns):
+        if self.world is None:
+            stepped = self.curriculum.observe(returns)
+        else:   # rank 0 decides on every rank's returns; its curriculum and wall time reach every rank
+            stepped, self.wall_s = self.world.decide_curriculum(self.curriculum, returns, self.wall_s)
+        if stepped:
             self.env.set_step_limits(*self.curriculum.step_limit_range())
         window_R = self.curriculum.window_mean
         row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
-               "steps_per_s": round(E * T / (t2 - t0), 1), "E": row_e, "t_lo": lo, "t_hi": hi, "episodes": int(n),
+               "steps_per_s": round(E * T * W / (t2 - t0), 1), "E": row_e, "t_lo": lo, "t_hi": hi, "episodes": int(n),
                "mean_reward": mean_reward, "best_reward": self.curriculum.best, "stale": self.curriculum.stale,
                "success_rate": succ / n if n else float("nan"), "mean_found": found / n if n else float("nan"),
                "mean_length": length / n if n else float("nan"), "collisions": coll / (E * T),
@@ -193,6 +218,8 @@ class Trainer:
                "window_R": window_R if window_R is not None else float("nan"),
                "counted": int(self.curriculum.iterations > counted_before)}
         row.update({k: v for k, v in upd.items() if k in self.fields})
+        if self.world is not None:
+            row["world_size"] = W
         if n:
             score = (row_e, mean_reward if window_R is None else window_R)  # best.pt: the furthest curriculum stage, then the best reward in it
             if self.best_score is None or score > self.best_score:
@@ -208,7 +235,7 @@ class Trainer:
     def run(self) -> list[dict]:
         tr = self.cfg.train
         bar = None
-        if tr.progress:
+        if tr.progress and self.main:
             from tqdm import tqdm
             bar = tqdm(total=tr.total_steps, initial=min(self.env_steps, tr.total_steps), unit="step",
                        dynamic_ncols=True, desc=tr.name)
@@ -217,8 +244,10 @@ class Trainer:
                 self._best_pending = False
                 row = self.iterate()
                 self.rows.append(row)
-                if self.iteration % tr.log_every == 0:
+                if self.iteration % tr.log_every == 0 and self.main:
                     self._append_metrics(row)
+                if self.world is not None:
+                    self._best_pending = self.world.broadcast(self._best_pending)  # every rank saves together
                 if self._best_pending:
                     self.save(self.run_dir / "best.pt")
                 if self.iteration % tr.checkpoint_every == 0:
@@ -235,6 +264,8 @@ class Trainer:
         finally:
             if bar is not None:
                 bar.close()
+            if self.tb is not None:
+                self.tb.flush()
         return self.rows
 
     # ------------------------------------------------------------------ files
@@ -248,6 +279,11 @@ class Trainer:
         with open(self.run_dir / "metrics.csv", "a", newline="") as f:
             csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
             f.flush()
+        if self.tb is not None:                              # train.tensorboard: the same row as scalars
+            for k in self.fields:
+                v = row.get(k)
+                if k != "env_steps" and isinstance(v, (int, float)) and not isinstance(v, bool):
+                    self.tb.add_scalar(f"train/{k}", v, global_step=row["env_steps"])
 
     def checkpoint_payload(self) -> dict:
         return {"kind": "train", "algo": self.cfg.algo.name, "config": self.cfg.to_dict(),
@@ -261,7 +297,24 @@ class Trainer:
                             "ep_return": self.ep_return.clone(), "env": env_state(self.env)}}
 
     def save(self, path: Path) -> None:
-        save_checkpoint(path, self.checkpoint_payload())
+        if self.world is None:
+            save_checkpoint(path, self.checkpoint_payload())
+        else:
+            ranks = self.world.gather(self._rank_state())   # collective: every rank calls save together
+            if self.main:
+                payload = self.checkpoint_payload()
+                payload["trainer"].update(world_size=self.world.size, ranks=ranks)
+                save_checkpoint(path, payload)
+        if self.tb is not None:
+            self.tb.flush()
+
+    def _rank_state(self) -> dict:
+        """What differs between torchrun ranks: the env, the sampling generator, the running returns and
+        the algorithm's per-rank state (hmasar_ti.distributed.RANK_LOCAL_ALGO_KEYS)."""
+        from .distributed import RANK_LOCAL_ALGO_KEYS
+        algo = {k: v for k, v in self.algo.state_dict().items() if k in RANK_LOCAL_ALGO_KEYS}
+        return {"generator": self.gen.get_state(), "ep_return": self.ep_return.clone(), "env": env_state(self.env),
+                "algo": algo}
 
     def export(self, path: Path, source: str = "best.pt") -> None:
         export_model(load_checkpoint(self.run_dir / source), path)
@@ -299,14 +352,22 @@ class Trainer:
         for key in ("algo", "env", "network", "curriculum"):
             if saved[key] != self.cfg.to_dict()[key]:
                 raise ValueError(f"cannot resume {self.run_dir}: its config section {key!r} differs from this one")
-        self.algo.load_state_dict(ckpt["algo_state"])
-        self.curriculum.load_state_dict(ckpt["curriculum"])
         st = ckpt["trainer"]
+        saved_world, world = int(st.get("world_size", 1)), 1 if self.world is None else self.world.size
+        if saved_world != world:
+            raise ValueError(f"cannot resume {self.run_dir}: it was trained with world_size {saved_world} "
+                             f"({'a plain python train.py' if saved_world == 1 else f'torchrun --nproc_per_node {saved_world}'}), "
+                             f"this run has world_size {world}")
+        mine = st["ranks"][self.world.rank] if self.world is not None else st
+        self.algo.load_state_dict({**ckpt["algo_state"], **mine.get("algo", {})})
+        self.curriculum.load_state_dict(ckpt["curriculum"])
         self.iteration, self.env_steps, self.wall_s = int(st["iteration"]), int(st["env_steps"]), float(st["wall_s"])
         self.best_score = tuple(st["best_score"]) if st["best_score"] is not None else None
-        self.gen.set_state(st["generator"].cpu())   # set_state takes a CPU ByteTensor, whatever the device
-        self.ep_return.copy_(st["ep_return"])
-        load_env_state(self.env, st["env"])
+        self.gen.set_state(mine["generator"].cpu())   # set_state takes a CPU ByteTensor, whatever the device
+        self.ep_return.copy_(mine["ep_return"])
+        load_env_state(self.env, mine["env"])
+        if not self.main:
+            return                                   # the run folder is rank 0's
         # keep the metrics rows up to the checkpoint (a killed run may have logged past it)
         path = self.run_dir / "metrics.csv"
         rows = []
@@ -327,7 +388,7 @@ class Trainer:
 
     def plot(self) -> None:
         """curves.png: mean episode reward, success rate and the curriculum's E against env steps."""
-        if not self.rows:
+        if not self.rows or not self.main:
             return
         import matplotlib
         matplotlib.use("Agg")
@@ -348,6 +409,16 @@ class Trainer:
         os.replace(tmp, self.run_dir / "curves.png")
 
 
+def _tensorboard_writer(log_dir: Path, purge_step: int | None = None):
+    """train.tensorboard: a SummaryWriter in runs/<name>/tb/ (a resumed run hides the events past its checkpoint)."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as exc:
+        raise ImportError(f"train.tensorboard=true needs the tensorboard package ({exc}); "
+                          f"install the marl extra: pip install -e \".[marl]\"") from None
+    return SummaryWriter(log_dir=str(log_dir), purge_step=purge_step, flush_secs=30)
+
+
 def _dig(cfg: dict, dotted: str):
     node = cfg
     for part in dotted.split("."):
@@ -363,18 +434,19 @@ def _num(v: str):
     return int(f) if f.is_integer() and "." not in str(v) and "e" not in str(v).lower() else f
 
 
-def train(config: str | os.PathLike | None, overrides=(), run_dir=None) -> Trainer:
-    """Train from a config file plus overrides; returns the finished Trainer."""
+def train(config: str | os.PathLike | None, overrides=(), run_dir=None, world=None) -> Trainer:
+    """Train from a config file plus overrides; returns the finished Trainer. `world`: this process's
+    hmasar_ti.distributed.World under torchrun (None: the single-process path)."""
     cfg = load_config(config, list(overrides))
-    trainer = Trainer(cfg, run_dir)
+    trainer = Trainer(cfg, run_dir, world=world)
     trainer.run()
     return trainer
 
 
-def resume(run_dir: str | os.PathLike, overrides=()) -> Trainer:
+def resume(run_dir: str | os.PathLike, overrides=(), world=None) -> Trainer:
     """Continue the run in `run_dir` from its last.pt, with its saved config (plus overrides)."""
     run_dir = Path(run_dir)
     cfg = load_config(run_dir / "config.yaml", list(overrides))
-    trainer = Trainer(cfg, run_dir, resume=True)
+    trainer = Trainer(cfg, run_dir, resume=True, world=world)
     trainer.run()
     return trainer

@@ -180,12 +180,69 @@ def plan_paths(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent
             actions[e, a] = act
 
 
+@ti.func
+def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti.i32, dist: ti.template(),
+                           queue: ti.template(), s0: ti.i32, s1: ti.i32, src: ti.i32, first: ti.i32, now: ti.i32,
+                           stale_steps: ti.i32) -> ti.i32:
+    """One BFS from `src` over known free cells that finds the repeat term's goal g (the reached cell of
+    largest tau, the first in BFS order among ties) and, for every reached cell c, whether a shortest
+    path from src to c can start with the step to the neighbour `first`.
+
+    dist[s0, s1, c] = 2 * d(c) + f(c), -1 unreached: f(c) = 1 where some predecessor of c on a shortest
+    path has f = 1, seeded f(first) = 1. Predecessors of c all lie one level nearer, so they are dequeued
+    (and have passed f on) before c is. The search stops once a cell of the largest possible tau (age
+    stale_steps) is dequeued: no later cell can beat it, and ties go to the earlier one. Returns g."""
+    width = known.shape[2]
+    height = known.shape[1]
+    for i in range(height * width):
+        dist[s0, s1, i] = -1
+    dist[s0, s1, src] = 0
+    queue[s0, s1, 0] = src
+    head = 0
+    tail = 1
+    best = src
+    best_age = -1
+    while head < tail:
+        cur = queue[s0, s1, head]
+        head += 1
+        age = ti.min(now - last_seen[e, cur // width, cur % width], stale_steps)
+        if age > best_age:
+            best_age = age
+            best = cur
+            if age >= stale_steps:
+                break
+        r = cur // width
+        c = cur % width
+        code = dist[s0, s1, cur]
+        for n in ti.static(range(4)):
+            nr = r + NEIGHBOURS[n][0]
+            nc = c + NEIGHBOURS[n][1]
+            if 0 <= nr < height and 0 <= nc < width:
+                nxt = nr * width + nc
+                if known[e, nr, nc] == FREE:
+                    flag = code & 1
+                    if cur == src:
+                        flag = 1 if nxt == first else 0
+                    level = (code >> 1) + 1
+                    if dist[s0, s1, nxt] == -1:
+                        dist[s0, s1, nxt] = 2 * level + flag
+                        queue[s0, s1, tail] = nxt
+                        tail += 1
+                    elif (dist[s0, s1, nxt] >> 1) == level:
+                        dist[s0, s1, nxt] |= flag
+    return best
+
+
 @ti.kernel
 def repeat_terms(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, history: I32_4, repeating: U8_2,
                  repeat_term: I32_2, dist: I32_3, queue: I32_3, stale_steps: ti.i32, toward: ti.i32):
     """i_rep for agents in the repeat condition: g = the known free cell with the largest tau
     (nearest from the cell before the move among ties); p_t, p_t+1 = path lengths to g from the
-    cells before and after the move; +1 when p_t+1 < p_t (`toward`), else the paper's literal sign."""
+    cells before and after the move; +1 when p_t+1 < p_t (`toward`), else the paper's literal sign.
+
+    One BFS (bfs_through_first_step): the grid is bipartite, so for a move to a neighbour p_t+1 is
+    p_t - 1 exactly where a shortest path to g can start with that step, and p_t + 1 elsewhere; an
+    agent that did not move has p_t+1 = p_t."""
     width = known.shape[2]
     for e, a in repeat_term:
         term = 0
@@ -194,12 +251,13 @@ def repeat_terms(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, h
             slot = (now - 1) % history.shape[2]
             before = history[e, a, slot, 0] * width + history[e, a, slot, 1]
             after = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-            reached = bfs_search(known, e, dist, queue, e, a, before, -1, 0, agent_pos, 0)[0]
-            goal = stalest_reached(last_seen, queue, e, e, a, reached, now, stale_steps)
-            p_before = dist[e, a, goal]
-            bfs_search(known, e, dist, queue, e, a, after, goal, 0, agent_pos, 0)
-            p_after = dist[e, a, goal]
-            closer = (0 <= p_after < p_before) if toward else (p_before < p_after)
+            goal = bfs_through_first_step(known, last_seen, e, dist, queue, e, a, before, after, now, stale_steps)
+            code = dist[e, a, goal]
+            p_before = code >> 1
+            p_after = p_before
+            if after != before:
+                p_after = p_before - 1 if (code & 1) else p_before + 1
+            closer = (p_after < p_before) if toward else (p_before < p_after)
             term = 1 if closer else -1
         repeat_term[e, a] = term
 

@@ -147,3 +147,20 @@ def test_masac_soft_target_by_hand():
     for row in y:
         assert any(torch.allclose(row, t, atol=1e-5) for t in (torch.tensor([1.0 + 0.5 * v2, 2.0 + 0.5 * v2]),
                                                                 torch.tensor([1.0, 2.0])))
+
+
+def test_micro_batches_accumulate_the_same_gradient():
+    """algo.micro_batch only bounds memory: the update equals one pass over each minibatch."""
+    B, N = 64, 3
+    obs, actions, adv = _batch(B, N)
+    out = []
+    for micro in (0, 16, 24):       # 24: a tail chunk smaller than the others
+        algo, _ = _algo("hct", "algo.fixed_order=true", f"algo.micro_batch={micro}")
+        with torch.no_grad():
+            old_logp = torch.stack([algo.actors[i].log_prob(obs[:, i], actions[:, i]) for i in range(N)], 1)
+        algo.update_actors(obs, actions, old_logp, adv)
+        returns = torch.randn(B, generator=torch.Generator().manual_seed(3))
+        algo.update_critic(obs, torch.zeros(B), torch.zeros(B * N), returns.repeat_interleave(N))
+        out.append(algo.parameters_vector())
+    assert torch.allclose(out[0], out[1], atol=1e-5) and torch.allclose(out[0], out[2], atol=1e-5)
+    assert not torch.equal(out[0], _algo("hct")[0].parameters_vector())       # the update did move them

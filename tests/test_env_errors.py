@@ -53,3 +53,12 @@ def test_cuda_without_a_gpu_is_an_error():
     with pytest.raises(DeviceError, match="no CUDA GPU"):
         small_env(device="cuda")
     assert resolve_device("auto").type == "cpu"
+
+
+def test_int32_index_limit_is_refused_with_the_largest_that_fits():
+    from hmasar_ti.env import EnvError, SearchEnv
+    cfg = make_cfg("env.map_size=60", "env.num_agents=2")
+    maps = random_maps(1, 60, seed=0)
+    # 2 agents x 3600 cells: 2^31 / 7200 = 298,261.3 -> 298,261 environments fit, 298,262 do not
+    with pytest.raises(EnvError, match=r"int32 index limit of 2\^31 = 2,147,483,648; .* at most 298,261 environments"):
+        SearchEnv(cfg, maps, 298_262, device="cpu")

@@ -117,18 +117,27 @@ def test_map_set_errors(tmp_path):
 
 def test_relative_and_absent_map_files(tmp_path, monkeypatch):
     notices = []
+    # a map source the user names that is absent is an error naming it, fall-back or not
     cfg = make_cfg("eval.maps=no/such/file.npz:0:10", "eval.fallback_maps=generated:4:9")
-    got = resolve_maps(cfg, notice=notices.append)
+    with pytest.raises(EvaluationError, match=r"eval.maps = 'no/such/file.npz:0:10': map file .*no/such/file.npz "
+                                              r"does not exist"):
+        resolve_maps(cfg, notice=notices.append)
+    assert not notices
+    # the shipped default falls back (a checkout without ../shared), with a notice
+    monkeypatch.chdir(tmp_path)
+    got = resolve_maps(make_cfg("eval.fallback_maps=generated:4:9"), root=tmp_path / "elsewhere",
+                       notice=notices.append)
     assert len(got) == 4 and got.source == "generated:4:9"
     assert "absent" in notices[0] and "generated:4:9" in notices[0]
     with pytest.raises(EvaluationError, match="does not exist"):
-        resolve_maps(make_cfg("eval.maps=no/such/file.npz", "eval.fallback_maps="))
+        resolve_maps(make_cfg("eval.fallback_maps="), root=tmp_path / "elsewhere")
+    notices.clear()
     # a relative path is taken from the repo root, whatever the working directory
     save_maps(tmp_path / "three.npz", load_maps("generated:3:2"))
     monkeypatch.chdir(tmp_path.parent)
     got = resolve_maps(make_cfg(f"eval.maps={tmp_path.name}/three.npz:1:3"), root=tmp_path.parent,
                        notice=notices.append)
-    assert len(got) == 2 and len(notices) == 1
+    assert len(got) == 2 and not notices
 
 
 def test_command_line_writes_the_table_json_plots_and_renders(tmp_path, capsys):

@@ -91,16 +91,21 @@ def _params(trainer) -> torch.Tensor:
     return trainer.algo.parameters_vector()
 
 
-@pytest.mark.parametrize("algo", ["hct", "masac"])
+# imitate: its ring buffer is not checkpointed (see README), so the bit-identical resume holds without one
+RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"]}
+
+
+@pytest.mark.parametrize("algo", ["hct", "masac", "imitate"])
 def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     maps = room_maps(8, 2)
     k = 6
-    straight = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}"), tmp_path / "a", maps=maps)
+    extra = RESUME_EXTRA.get(algo, [])
+    straight = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}", *extra), tmp_path / "a", maps=maps)
     straight.run()
-    half = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}"), tmp_path / "b", maps=maps)
+    half = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}", *extra), tmp_path / "b", maps=maps)
     half.run()
     assert half.iteration == k // 2
-    resumed = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}"), tmp_path / "b", maps=maps, resume=True)
+    resumed = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}", *extra), tmp_path / "b", maps=maps, resume=True)
     assert resumed.iteration == k // 2
     resumed.run()
     assert resumed.iteration == straight.iteration == k
@@ -116,7 +121,8 @@ def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     assert rows(tmp_path / "a") == rows(tmp_path / "b")
     assert len(rows(tmp_path / "a")) == k
     # a different seed gives a different run (the comparison above can fail)
-    other = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}", "train.seed=5"), tmp_path / "c", maps=maps)
+    other = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}", "train.seed=5", *extra), tmp_path / "c",
+                    maps=maps)
     other.run()
     assert not torch.equal(_params(other), _params(half))
 
@@ -191,3 +197,23 @@ def test_missing_map_file_falls_back_to_generated_maps(capsys):
     from hmasar_ti.maps import MapError
     with pytest.raises(MapError):
         _maps_for(make_cfg("maps.source=../no/such/maps.npz", "train.fallback_maps="))
+
+
+def test_metrics_carry_the_diagnostics_and_the_team_critic_is_one_value_per_env(tmp_path):
+    cfg = tiny_cfg("hct", "train.total_steps=192", "algo.critic_input=team", "algo.minibatch_size=16")
+    trainer = Trainer(cfg, tmp_path, maps=room_maps(8, 2))
+    trainer.run()
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3
+    for key in ("explained_variance", "grad_norm_critic", "grad_norm_actor_0", "grad_norm_actor_1", "entropy_agent_0",
+                "entropy_agent_1", "factor_mean_pos_0", "factor_std_pos_0", "factor_mean_pos_1", "factor_std_pos_1",
+                "approx_kl", "clip_fraction", "window_R", "counted"):
+        assert rows[-1][key] not in ("", "nan"), key
+    # the first agent in the order is weighted by the empty product: factor exactly 1
+    assert float(rows[-1]["factor_mean_pos_0"]) == 1.0 and float(rows[-1]["factor_std_pos_0"]) == 0.0
+    assert float(rows[-1]["grad_norm_actor_0"]) > 0
+    buf = trainer.buf
+    assert torch.equal(buf.values[..., 0], buf.values[..., 1])          # one V(s) per environment
+    assert torch.all((buf.time_frac >= 0) & (buf.time_frac < 1))
+    assert trainer.algo.critic.trunk.in_channels == 2

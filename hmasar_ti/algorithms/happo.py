@@ -68,6 +68,7 @@ class Diagnostics:
 @register("happo_nc")
 class HAPPO:
     shared_actor = False
+    world = None   # hmasar_ti.distributed.World under torchrun (World.bind sets it): gradients, agent order, value norm over the ranks
 
     def __init__(self, cfg, device: torch.device, generator: torch.Generator):
         a = cfg.algo
@@ -78,7 +79,7 @@ class HAPPO:
                              f" set algo.share_actor={str(self.shared_actor).lower()} (or pick another algorithm)")
         self.precision = resolve_precision(cfg.train.precision, device)
         self.team_critic = a.critic_input == "team"
-        self.batched_act = a.batched_act == "on" or (a.batched_act == "auto" and device.type == "cuda")
+        self.batched_act = a.batched_act == "stacked" or (a.batched_act == "auto" and device.type == "cuda")
         self.actors = nn.ModuleList(Actor.from_config(cfg) for _ in range(1 if self.shared_actor else N)).to(device)
         self.critic = Critic.from_config(cfg, in_channels=2 if self.team_critic else 1).to(device)
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
@@ -92,10 +93,16 @@ class HAPPO:
     def autocast(self):
         return autocast(self.device, self.precision)
 
-    def chunk_size(self, n: int) -> int:
-        """Samples per minibatch and per no-grad chunk."""
+    def minibatch(self, n: int) -> int:
+        """Samples per gradient step: algo.minibatch_size, or n / algo.num_minibatches when that is 0."""
         a = self.cfg.algo
         return a.minibatch_size if a.minibatch_size > 0 else -(-n // a.num_minibatches)
+
+    def chunk_size(self, n: int) -> int:
+        """Samples per forward/backward pass (algo.micro_batch; a minibatch's gradient is accumulated over
+        such chunks) and per no-grad chunk. Bounds the activations' memory; does not change the maths."""
+        a = self.cfg.algo
+        return a.micro_batch if a.micro_batch > 0 else self.minibatch(n)
 
     def _logits(self, obs: torch.Tensor) -> torch.Tensor:
         """obs (B, N, S, S) -> logits (B, N, 4) of every agent's actor (fp32 out)."""
@@ -211,12 +218,28 @@ class HAPPO:
 
     def _minibatches(self, n: int) -> tuple[torch.Tensor, ...]:
         perm = torch.randperm(n, generator=self.gen, device=self.device)               # (n,)
-        return perm.split(self.chunk_size(n))
+        return perm.split(self.minibatch(n))
 
     def _step(self, opt: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor) -> torch.Tensor:
         """One optimiser step; returns the gradient norm before clipping (a device scalar)."""
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        return self._apply(opt, module)
+
+    def _accumulated_step(self, opt: torch.optim.Optimizer, module: nn.Module, n: int, loss_of) -> torch.Tensor:
+        """One optimiser step on a minibatch of n samples whose gradient is accumulated over chunks of
+        chunk_size(n): loss_of(start, stop) returns the mean loss over samples start..stop-1. The same
+        gradient as one pass over the minibatch, with the activations of one chunk alive at a time."""
+        opt.zero_grad(set_to_none=True)
+        step = self.chunk_size(n)
+        for s in range(0, n, step):
+            stop = min(s + step, n)
+            (loss_of(s, stop) * ((stop - s) / n)).backward()
+        return self._apply(opt, module)
+
+    def _apply(self, opt: torch.optim.Optimizer, module: nn.Module) -> torch.Tensor:
+        if self.world is not None:
+            self.world.average_gradients(module)           # torchrun: the mean gradient of every rank's samples
         norm = nn.utils.clip_grad_norm_(module.parameters(), self.cfg.algo.max_grad_norm)
         opt.step()
         return norm
@@ -232,19 +255,24 @@ class HAPPO:
     def _policy_step(self, actor: Actor, opt, obs, actions, old_logp, M, diag: Diagnostics, agent: int | None):
         """One minibatch of eq. 9 for `actor`: obs (b, S, S), actions (b,), old_logp (b,), M (b,)."""
         a = self.cfg.algo
-        with self.autocast():
-            logp, entropy = actor.evaluate_actions(obs, actions)                      # (b,), (b,) fp32
-        L_policy = clipped_surrogate(logp, old_logp, M, a.clip)                       # eq. 9
-        norm = self._step(opt, actor, L_policy - a.entropy_coef * entropy.mean())
-        with torch.no_grad():
-            logratio = logp - old_logp
-            diag.add("policy_loss", L_policy)
-            diag.add("entropy", entropy.mean())
-            diag.add("approx_kl", ((logratio.exp() - 1) - logratio).mean())            # CleanRL's k3 estimator
-            diag.add("clip_fraction", ((logratio.exp() - 1.0).abs() > a.clip).float().mean())
-            if agent is not None:
-                diag.add(f"entropy_agent_{agent}", entropy.mean())
-                diag.add(f"grad_norm_actor_{agent}", norm)
+
+        def loss_of(s: int, e: int) -> torch.Tensor:
+            with self.autocast():
+                logp, entropy = actor.evaluate_actions(obs[s:e], actions[s:e])         # (c,), (c,) fp32
+            L_policy = clipped_surrogate(logp, old_logp[s:e], M[s:e], a.clip)          # eq. 9
+            with torch.no_grad():
+                logratio = logp - old_logp[s:e]
+                diag.add("policy_loss", L_policy)
+                diag.add("entropy", entropy.mean())
+                diag.add("approx_kl", ((logratio.exp() - 1) - logratio).mean())        # CleanRL's k3 estimator
+                diag.add("clip_fraction", ((logratio.exp() - 1.0).abs() > a.clip).float().mean())
+                if agent is not None:
+                    diag.add(f"entropy_agent_{agent}", entropy.mean())
+            return L_policy - a.entropy_coef * entropy.mean()
+
+        norm = self._accumulated_step(opt, actor, obs.shape[0], loss_of)
+        if agent is not None:
+            diag.add(f"grad_norm_actor_{agent}", norm)
 
     def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
                       adv: torch.Tensor, diag: Diagnostics | None = None) -> Diagnostics:
@@ -256,6 +284,8 @@ class HAPPO:
             order = list(range(N))
         else:
             order = torch.randperm(N, generator=self.gen, device=self.device).tolist()  # a fresh order
+            if self.world is not None:
+                order = self.world.broadcast(order)            # torchrun: every rank updates the same agent
         factor = torch.ones(B, device=self.device)                   # (B,) empty product for the first agent
         for pos, m in enumerate(order):
             diag.add(f"factor_mean_pos_{pos}", factor.mean())
@@ -279,19 +309,22 @@ class HAPPO:
         diag = diag if diag is not None else self.diagnostics()
         B, N, S = obs.shape[0], obs.shape[1], obs.shape[-1]
         if self.value_norm is not None:
-            self.value_norm.update(returns)
+            self.value_norm.update(returns if self.world is None else self.world.all_gather_cat(returns))
             target = self.value_norm.normalize(returns)
         else:
             target = returns
         flat = None if self.team_critic else obs.reshape(B * N, S, S)                  # (B*N, S, S)
         for _ in range(a.ppo_epochs if epochs is None else epochs):
             for mb in self._minibatches(target.shape[0]):
-                with self.autocast():
-                    x = team_state(obs[mb], time_frac[mb]) if self.team_critic else flat[mb]
-                    v = self.critic(x)                                                  # (b,) fp32
-                L_value = clipped_value_loss(v, old_values[mb], target[mb], a.value_clip, a.huber_delta)
-                diag.add("grad_norm_critic", self._step(self.critic_opt, self.critic, L_value))
-                diag.add("value_loss", L_value.detach())
+                def loss_of(s: int, e: int, mb=mb) -> torch.Tensor:
+                    idx = mb[s:e]
+                    with self.autocast():
+                        x = team_state(obs[idx], time_frac[idx]) if self.team_critic else flat[idx]
+                        v = self.critic(x)                                              # (c,) fp32
+                    L_value = clipped_value_loss(v, old_values[idx], target[idx], a.value_clip, a.huber_delta)
+                    diag.add("value_loss", L_value.detach())
+                    return L_value
+                diag.add("grad_norm_critic", self._accumulated_step(self.critic_opt, self.critic, mb.numel(), loss_of))
         return diag
 
     # ------------------------------------------------------------------ state

@@ -233,7 +233,7 @@ class Imitate(HAPPO):
             pool = self.buffer.size
         else:
             pool = fresh[0].shape[0]
-        per_step = self.chunk_size(fresh[0].shape[0])
+        per_step = self.minibatch(fresh[0].shape[0])
         steps = -(-a.imitation_epochs * fresh[0].shape[0] // per_step)
         owners = [(0, self.actors[0], self.actor_opts[0])] if self.shared_actor else \
             [(i, self.actors[i], self.actor_opts[i]) for i in range(N)]

@@ -1,0 +1,198 @@
+"""Belief-guided goal assignment for the `belief` planner: expected targets found per step of travel.
+
+Per environment, every step (the belief of kernels/belief.py moves every step, so the plan is
+redone every step; a hysteresis factor keeps an agent on its goal against near ties):
+
+1. one BFS per agent over the known free cells, teammates' cells blocked (`avoid_agents`; through
+   them where that leaves an agent with no goal), as in kernels/coordination.py;
+2. three value layers per cell in integer units (MASS_UNIT = one expected target, so every backend
+   and batch size makes the same choices), each with its summed-area table:
+   `seen` = the belief on a known free cell, `behind` = unknown_milli / 1000 x the belief on an
+   unknown cell (the mass of the unknown area behind a frontier), `open` = explore_mass for an
+   unknown cell with a known free 4-neighbour (the frontier side; what drives exploration while
+   there is no belief, in beta before the targets spawn);
+3. a greedy coordinated assignment in N rounds (Burgard's order: the agent whose best goal is best
+   takes it): the gain of a goal cell g is the `seen` mass in the square window of Chebyshev radius
+   `radius` around g (what an agent standing at g would see), plus, if g is a frontier cell, the
+   `behind` and `open` values in that window; minus what the windows of the goals already assigned
+   cover of it, so that two agents do not chase the same mass. Utility = gain x (1 + hysteresis for
+   the previous goal) x (1 - rank per teammate nearer to g by path) / (path length + offset): the
+   expected targets found per step of travel. Candidates are the reached cells other than the
+   agent's own with a positive gain, in BFS order (ties to the nearer cell); the comparison is an
+   exact 64-bit cross-multiplication. With no candidate the agent moves at random.
+"""
+import taichi as ti
+
+from .common import FREE, F32_3, I8_3, I32_1, I32_2, I32_3, U8_1
+from .coordination import window_sum
+from .paths import NEIGHBOURS, NO_CELL, bfs_search, first_step, is_frontier
+from .sampling import random_action
+
+MASS_UNIT = 1_000_000   # integer units of one expected target
+I64_3 = ti.types.vector(3, ti.i64)
+LAYERS = 3
+SEEN = 0                # layer order in the `integral` scratch
+BEHIND = 1
+OPEN = 2
+# state columns
+OWNER = 0
+GOAL = 1
+REACHED = 2
+ASSIGNED = 3
+THROUGH = 4
+STATE_COLUMNS = 5
+
+
+@ti.func
+def layer_values(known: ti.template(), belief: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32,
+                 unknown_milli: ti.i32, explore_mass: ti.i32) -> ti.math.ivec3:
+    height = known.shape[1]
+    width = known.shape[2]
+    k = known[e, r, c]
+    v = ti.math.ivec3(0, 0, 0)
+    mass = ti.cast(belief[e, r, c] * MASS_UNIT + 0.5, ti.i32)
+    if k == FREE:
+        v[SEEN] = mass
+    elif k < 0:
+        v[BEHIND] = ti.cast((ti.cast(mass, ti.i64) * unknown_milli) // 1000, ti.i32)
+        for n in ti.static(range(4)):
+            nr = r + NEIGHBOURS[n][0]
+            nc = c + NEIGHBOURS[n][1]
+            if 0 <= nr < height and 0 <= nc < width:
+                if known[e, nr, nc] == FREE:
+                    v[OPEN] = explore_mass
+    return v
+
+
+@ti.func
+def goal_gain(known: ti.template(), integral: ti.template(), state: ti.template(), e: ti.i32, cell: ti.i32,
+              radius: ti.i32) -> ti.i32:
+    """The gain of `cell` given the goals already assigned (module docstring, step 3)."""
+    height = known.shape[1]
+    width = known.shape[2]
+    stride = width + 1
+    layer = (height + 1) * stride
+    r = cell // width
+    c = cell % width
+    frontier = is_frontier(known, e, cell)
+    gain = window_sum(integral, e, SEEN * layer, stride, height, width, r, c, r, c, radius)
+    if frontier:
+        gain += window_sum(integral, e, BEHIND * layer, stride, height, width, r, c, r, c, radius)
+        gain += window_sum(integral, e, OPEN * layer, stride, height, width, r, c, r, c, radius)
+    for b in range(state.shape[1]):
+        g = state[e, b, GOAL]
+        if state[e, b, ASSIGNED] and g >= 0 and gain > 0:
+            gr = g // width
+            gc = g % width
+            gain -= window_sum(integral, e, SEEN * layer, stride, height, width, r, c, gr, gc, radius)
+            if frontier and is_frontier(known, e, g):
+                gain -= window_sum(integral, e, BEHIND * layer, stride, height, width, r, c, gr, gc, radius)
+                gain -= window_sum(integral, e, OPEN * layer, stride, height, width, r, c, gr, gc, radius)
+    return gain
+
+
+@ti.func
+def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+              state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32, radius: ti.i32,
+              offset: ti.i32, hysteresis_milli: ti.i32, rank_milli: ti.i32) -> I64_3:
+    """(cell, utility numerator, utility denominator) of the agent's best goal; NO_CELL if none.
+
+    The numerator is gain x the hysteresis and rank factors in thousandths (below 2^31 x 2^12), the
+    denominator path length + offset (below 2^17), so the cross products fit in 64 bits."""
+    num_agents = state.shape[1]
+    best = NO_CELL
+    best_num = ti.i64(0)
+    best_den = ti.i64(1)
+    for i in range(1, reached):
+        cell = queue[e, a, i]
+        gain = goal_gain(known, integral, state, e, cell, radius)
+        if gain > 0:
+            d = dist[e, a, cell]
+            factor = 1000
+            if cell == previous:
+                factor += hysteresis_milli
+            for b in range(num_agents):   # MinPos: teammates nearer to the cell
+                db = dist[e, b, cell]
+                if b != a and 0 <= db < d:
+                    factor -= rank_milli
+            factor = ti.max(factor, 0)
+            num = ti.cast(gain, ti.i64) * ti.cast(factor, ti.i64)
+            den = ti.cast(d + offset, ti.i64)
+            if num > 0 and (best < 0 or num * best_den > best_num * den):
+                best = cell
+                best_num = num
+                best_den = den
+    return I64_3(ti.cast(best, ti.i64), best_num, best_den)
+
+
+@ti.kernel
+def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1,
+                   dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3, actions: I32_2, seed: ti.u32,
+                   radius: ti.i32, offset: ti.i32, unknown_milli: ti.i32, explore_mass: ti.i32,
+                   hysteresis_milli: ti.i32, rank_milli: ti.i32, avoid_agents: ti.i32):
+    """actions[e, a] for every agent of the active environments (see the module docstring).
+
+    integral: (E, LAYERS * (H+1) * (W+1)) scratch for the summed-area tables."""
+    height = known.shape[1]
+    width = known.shape[2]
+    stride = width + 1
+    layer = (height + 1) * stride
+    num_agents = agent_pos.shape[1]
+    for e, a in actions:
+        if active[e]:
+            if state[e, a, OWNER] != episode[e]:
+                state[e, a, OWNER] = episode[e]
+                state[e, a, GOAL] = NO_CELL
+            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+            res = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, avoid_agents)
+            state[e, a, REACHED] = res[0]
+            state[e, a, THROUGH] = 0
+    for e in range(actions.shape[0]):
+        if active[e]:
+            for c in range(stride):
+                for L in ti.static(range(LAYERS)):
+                    integral[e, L * layer + c] = 0
+            for r in range(height):
+                for L in ti.static(range(LAYERS)):
+                    integral[e, L * layer + (r + 1) * stride] = 0
+                row = ti.math.ivec3(0, 0, 0)
+                for c in range(width):
+                    row += layer_values(known, belief, e, r, c, unknown_milli, explore_mass)
+                    at = (r + 1) * stride + c + 1
+                    for L in ti.static(range(LAYERS)):
+                        integral[e, L * layer + at] = integral[e, L * layer + at - stride] + row[L]
+            for a in range(num_agents):
+                state[e, a, ASSIGNED] = 0
+            for _ in range(num_agents):
+                pick = -1
+                pick_goal = NO_CELL
+                pick_num = ti.i64(0)
+                pick_den = ti.i64(1)
+                for a in range(num_agents):
+                    if not state[e, a, ASSIGNED]:
+                        res = best_goal(known, dist, queue, integral, state, e, a, state[e, a, REACHED],
+                                        state[e, a, GOAL], radius, offset, hysteresis_milli, rank_milli)
+                        if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
+                            # boxed in by teammates (a one-cell corridor): plan through them, they will move
+                            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+                            bres = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, 0)
+                            state[e, a, REACHED] = bres[0]
+                            state[e, a, THROUGH] = 1
+                            res = best_goal(known, dist, queue, integral, state, e, a, bres[0], state[e, a, GOAL],
+                                            radius, offset, hysteresis_milli, rank_milli)
+                        goal = ti.cast(res[0], ti.i32)
+                        num = res[1]
+                        den = res[2]
+                        if pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den)):
+                            pick = a
+                            pick_goal = goal
+                            pick_num = num
+                            pick_den = den
+                state[e, pick, GOAL] = pick_goal
+                state[e, pick, ASSIGNED] = 1
+            for a in range(num_agents):
+                src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+                act = first_step(dist, e, a, width, height, src, state[e, a, GOAL])
+                if act < 0:
+                    act = random_action(seed, episode[e], step[e], a)
+                actions[e, a] = act

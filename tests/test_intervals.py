@@ -1,0 +1,89 @@
+"""Confidence intervals (hmasar_ti/intervals.py) against values worked out by hand, and --tables / --seeds."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hmasar_ti.intervals import bootstrap_mean_interval, differs, metric_intervals, wilson_interval
+
+
+def test_wilson_interval_by_hand():
+    # 8 of 10: p = 0.8, z = 1.96: centre = (0.8 + 0.19208) / 1.38416 = 0.71674,
+    # half = 1.96 * sqrt(0.016 + 0.0009604) / 1.38416 = 0.18442 -> [53.2, 90.1] %
+    lo, hi = wilson_interval(8, 10)
+    z = 1.959963984540054
+    centre = (0.8 + z * z / 20) / (1 + z * z / 10)
+    half = z * math.sqrt(0.8 * 0.2 / 10 + z * z / 400) / (1 + z * z / 10)
+    assert lo == pytest.approx(100 * (centre - half)) and hi == pytest.approx(100 * (centre + half))
+    assert lo == pytest.approx(49.016, abs=0.01) and hi == pytest.approx(94.331, abs=0.01)
+    # all successes: the upper end is 100, the lower one n / (n + z^2)
+    lo, hi = wilson_interval(250, 250)
+    assert hi == 100.0 and lo == pytest.approx(100 * 250 / (250 + z * z), abs=1e-9)
+    assert wilson_interval(0, 250)[0] == 0.0
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(11, 10)
+
+
+def test_bootstrap_on_a_fixed_sample():
+    x = np.arange(1, 101, dtype=float)           # mean 50.5, sd of the mean 2.887
+    lo, hi = bootstrap_mean_interval(x, resamples=4000, seed=3)
+    assert lo < 50.5 < hi
+    # the normal approximation 50.5 +- 1.96 * 28.87 / 10 = [44.84, 56.16]; the bootstrap lies close to it
+    assert lo == pytest.approx(44.84, abs=0.6) and hi == pytest.approx(56.16, abs=0.6)
+    assert bootstrap_mean_interval(x, resamples=4000, seed=3) == (lo, hi)       # deterministic
+    assert bootstrap_mean_interval([7.0] * 20) == (7.0, 7.0)
+
+
+def test_bootstrap_by_groups_is_wider_when_episodes_of_a_map_agree():
+    # 50 maps x 4 seeds: each map's 4 episodes share the map's value, so there are 50 values' worth of
+    # information, not 200; resampling maps gives the wider (honest) interval
+    rng = np.random.default_rng(0)
+    per_map = rng.normal(100, 20, 50)
+    values = np.tile(per_map, 4)
+    groups = np.tile(np.arange(50), 4)
+    naive = bootstrap_mean_interval(values, seed=1)
+    grouped = bootstrap_mean_interval(values, groups, seed=1)
+    assert (grouped[1] - grouped[0]) > 1.6 * (naive[1] - naive[0])
+
+
+def test_metric_intervals_and_differs():
+    ci = metric_intervals([100, 120, 250], [6, 6, 4], [True, True, False])
+    assert set(ci) == {"SR_ci", "ASC_ci", "AFT_ci"}
+    assert ci["SR_ci"] == wilson_interval(2, 3)
+    assert differs((1, 2), (2.5, 3)) and not differs((1, 2), (1.5, 3))
+
+
+def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch):
+    """--tables runs the planners and every algorithm with a model, both scenarios, and prints the paper's rows."""
+    import evaluate as evaluate_script
+    from hmasar_ti import checkpoint
+    from hmasar_ti.trainer import Trainer
+    from test_trainer import room_maps, small_cfg
+    from hmasar_ti import load_maps, save_maps
+
+    maps_file = tmp_path / "tiny.npz"
+    save_maps(maps_file, load_maps("generated:6:5", 20))
+    models = tmp_path / "models"
+    for scenario in ("alpha", "beta"):
+        cfg = small_cfg("mappo", f"env.scenario={scenario}", "train.total_steps=256", "train.num_envs=8",
+                        "algo.rollout_steps=8")
+        trainer = Trainer(cfg, tmp_path / f"run_{scenario}", maps=room_maps(4, 0))
+        trainer.run()
+        trainer.export(models / f"mappo_{scenario}" / "model.pt", "last.pt")
+    monkeypatch.setattr(checkpoint, "MODELS_DIR", models)
+    out = tmp_path / "tables.json"
+    rc = evaluate_script.main(["--tables", "--no-progress", "--seeds", "2", "--out", str(out), "env.map_size=20",
+                               f"eval.maps={maps_file}", "eval.episodes=6", "eval.num_envs=6", "eval.max_steps=30"])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    names = {(r["policy"], r["scenario"]) for r in data["results"]}
+    for scenario in ("alpha", "beta"):
+        for policy in ("frontier", "rescue", "coordinated", "mappo", "mappo+hybrid"):
+            assert (policy, scenario) in names
+    row = data["results"][0]
+    assert row["seeds"] == 2 and row["episodes"] == 12 and len(row["SR_ci"]) == 2
+    assert row["SR_ci"][0] <= row["SR"] <= row["SR_ci"][1]
+    assert any("hct" in m for m in data["left_out"])          # no hct model in this models folder
