@@ -7,7 +7,6 @@ States: E environments stepped with random actions for 30 steps (random walks re
 often: the share of repeating agents is printed). The old kernel is kept here, as the reference the
 new one is measured against; it is not used anywhere else.
 """
-from __future__ import annotations
 
 import argparse
 import statistics

@@ -28,7 +28,7 @@ FORMAT = "hmasar_ti-checkpoint"
 VERSION = 1
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = REPO_ROOT / "models"
-LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac")
+LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac", "imitate")
 
 # what a policy must agree on with the environment it is evaluated in
 MATCH_KEYS = ("env.num_agents", "env.map_size")

@@ -386,25 +386,53 @@ class Trainer:
         self.rows = [{k: _num(v) for k, v in r.items()} for r in rows]
         save_config(self.cfg, self.run_dir / "config.yaml")
 
+    # curves.png panels: (title, metrics.csv columns drawn in it; a trailing "_" matches every column with that prefix)
+    PANELS = [("mean episode reward", ["mean_reward", "window_R"]), ("success rate", ["success_rate"]),
+              ("curriculum E", ["E"]), ("critic explained variance", ["explained_variance"]),
+              ("grad norm before clipping", ["grad_norm_actor_", "grad_norm_critic"]),
+              ("entropy per agent", ["entropy_agent_"]), ("approx-KL, clip fraction", ["approx_kl", "clip_fraction"]),
+              ("eq. 10 factor by position", ["factor_mean_pos_", "factor_std_pos_"]),
+              ("imitation accuracy", ["set_accuracy", "probe_set_accuracy", "accuracy", "probe_accuracy"]),
+              ("learner alone", ["probe_success_rate"]), ("imitation loss", ["imitation_loss"])]
+
     def plot(self) -> None:
-        """curves.png: mean episode reward, success rate and the curriculum's E against env steps."""
+        """curves.png: reward, success rate and curriculum E against env steps, plus every diagnostics panel
+        whose columns this algorithm logs (PANELS)."""
         if not self.rows or not self.main:
             return
+        import math as _math
+
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         x = [r["env_steps"] for r in self.rows]
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-        for ax, key, label in zip(axes, ("mean_reward", "success_rate", "E"),
-                                  ("mean episode reward", "success rate", "curriculum E")):
-            ax.plot(x, [r[key] for r in self.rows], lw=1)
+
+        def columns(spec):
+            out = []
+            for c in spec:
+                out += [f for f in self.fields if (f.startswith(c) if c.endswith("_") else f == c)]
+            return [c for c in dict.fromkeys(out)
+                    if any(isinstance(r.get(c), (int, float)) and _math.isfinite(r.get(c)) for r in self.rows)]
+
+        panels = [(title, cols) for title, spec in self.PANELS if (cols := columns(spec))]
+        ncol = 4
+        nrow = -(-len(panels) // ncol)
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+        for ax, (title, cols) in zip(axes.flat, panels):
+            for c in cols:
+                ax.plot(x, [r.get(c, float("nan")) if isinstance(r.get(c), (int, float)) else float("nan")
+                            for r in self.rows], lw=1, label=c)
+            if len(cols) > 1:
+                ax.legend(fontsize=6)
             ax.set_xlabel("environment steps")
-            ax.set_title(label)
+            ax.set_title(title)
             ax.grid(alpha=0.3)
+        for ax in list(axes.flat)[len(panels):]:
+            ax.axis("off")
         fig.suptitle(f"{self.cfg.train.name} ({self.cfg.algo.name}, {self.cfg.env.scenario})")
         fig.tight_layout()
         tmp = self.run_dir / "curves.tmp.png"
-        fig.savefig(tmp, dpi=90)
+        fig.savefig(tmp, dpi=80)
         plt.close(fig)
         os.replace(tmp, self.run_dir / "curves.png")
 
