@@ -348,10 +348,16 @@ class Trainer:
         ckpt = load_checkpoint(self.run_dir / "last.pt", map_location=self.device)
         if ckpt["kind"] != "train":
             raise ValueError(f"{ckpt['path']} is a {ckpt['kind']} checkpoint; --resume needs a run's last.pt")
-        saved = ckpt["config"]
+        saved, here = ckpt["config"], self.cfg.to_dict()
+        defaults = load_config(None).to_dict()
         for key in ("algo", "env", "network", "curriculum"):
-            if saved[key] != self.cfg.to_dict()[key]:
-                raise ValueError(f"cannot resume {self.run_dir}: its config section {key!r} differs from this one")
+            # a key added to configs/default.yaml after the run started is no difference while it keeps its
+            # default (the code's behaviour before the key existed); any other change is
+            changed = [k for k in set(saved[key]) | set(here[key])
+                       if saved[key].get(k, defaults[key].get(k)) != here[key].get(k)]
+            if changed:
+                raise ValueError(f"cannot resume {self.run_dir}: its config section {key!r} differs from this one "
+                                 f"in {', '.join(f'{key}.{k}' for k in sorted(changed))}")
         st = ckpt["trainer"]
         saved_world, world = int(st.get("world_size", 1)), 1 if self.world is None else self.world.size
         if saved_world != world:

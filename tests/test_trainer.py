@@ -217,3 +217,16 @@ def test_metrics_carry_the_diagnostics_and_the_team_critic_is_one_value_per_env(
     assert torch.equal(buf.values[..., 0], buf.values[..., 1])          # one V(s) per environment
     assert torch.all((buf.time_frac >= 0) & (buf.time_frac < 1))
     assert trainer.algo.critic.trunk.in_channels == 2
+
+
+def test_resume_accepts_keys_added_since_with_their_defaults(tmp_path):
+    from hmasar_ti.checkpoint import load_checkpoint, save_checkpoint
+    maps = room_maps(8, 2)
+    Trainer(tiny_cfg("hct", "train.total_steps=64"), tmp_path, maps=maps).run()
+    ckpt = load_checkpoint(tmp_path / "last.pt")
+    del ckpt["config"]["algo"]["micro_batch"]          # as if the run predated the key
+    save_checkpoint(tmp_path / "last.pt", {k: v for k, v in ckpt.items() if k not in ("format", "version", "path")})
+    resumed = Trainer(tiny_cfg("hct", "train.total_steps=128"), tmp_path, maps=maps, resume=True)
+    assert resumed.iteration == 1
+    with pytest.raises(ValueError, match=r"differs from this one in algo\.micro_batch"):
+        Trainer(tiny_cfg("hct", "train.total_steps=128", "algo.micro_batch=7"), tmp_path, maps=maps, resume=True)
