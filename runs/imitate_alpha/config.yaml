@@ -45,6 +45,7 @@ algo:
   ppo_epochs: 5
   num_minibatches: 1
   minibatch_size: 512
+  micro_batch: 512
   critic_input: team
   batched_act: auto
   init_from: ''
@@ -103,6 +104,7 @@ train:
   progress: false
   plot_every: 50
   fallback_maps: generated:1024:0
+  tensorboard: false
 robot:
   profile: turtlebot3_burger
   cell_size_m: 0.25
@@ -133,3 +135,9 @@ planner:
   hysteresis: 0.0
   rank_cost: 20.0
   avoid_agents: true
+  belief_radius: 4
+  belief_offset: 4
+  belief_unknown_weight: 1.0
+  belief_explore: 0.03
+  belief_hysteresis: 0.2
+  belief_rank_cost: 0.0
