@@ -89,9 +89,6 @@ def main(argv=None) -> int:
     if args.export_episodes is not None and not args.export:
         p.error("--export-episodes needs --export DIR")
     t0 = time.perf_counter()
-    if args.render_belief:
-        from hmasar_ti import rendering
-        rendering.BELIEF_LAYER = True
     try:
         cfg = load_config(args.config, args.overrides)
         out = Path(args.out) if args.out else None
@@ -111,7 +108,7 @@ def main(argv=None) -> int:
                            progress=not args.no_progress, render=args.render, render_dir=render_dir,
                            notice=lambda msg: print(msg, file=sys.stderr), robot=args.robot,
                            export_dir=args.export, export_episodes=args.export_episodes,
-                           export_timing=args.export_timing, seeds=args.seeds)
+                           export_timing=args.export_timing, seeds=args.seeds, render_belief=args.render_belief)
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -269,6 +269,11 @@ class SearchEnv:
         timestamps.refresh_known(self.maps, self.known, self.last_seen, self.episode, self.step_count,
                                  self.agent_pos, self.disc, self.sight, self.known_free, mask)
 
+    def rebuild_observation(self) -> torch.Tensor:
+        """obs from the state tensors (after they were restored from a resume state)."""
+        self._build_obs()
+        return self.obs
+
     def _build_obs(self) -> None:
         observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
                                       self.agent_pos, self.history, self.obs.view(-1), self.all_envs,

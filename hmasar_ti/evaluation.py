@@ -263,13 +263,14 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
              progress: bool = True, render: int = 0, render_dir: str | os.PathLike | None = None,
              maps: MapSet | None = None, notice: Callable[[str], None] = print, robot: str | bool | None = None,
              export_dir: str | os.PathLike | None = None, export_episodes: int | None = None,
-             export_timing: str = "period", seeds: int = 1) -> list[RunResult]:
+             export_timing: str = "period", seeds: int = 1, render_belief: bool = False) -> list[RunResult]:
     """Every (scenario, agents, policy) of cfg.eval; returns one RunResult each (metrics filled).
 
     robot: a profile name or file (True: cfg.robot.profile) to track every step at the robot level
     (RunResult.robot). export_dir: write the timed trajectories and maps of the first
     `export_episodes` episodes (default: `render`, at least 1) of every run there (see
     hmasar_ti.export; the trajectories use the `robot` profile, else cfg.robot.profile).
+    render_belief: draw the target belief of SPEC 7 as a heat map in the `render` episodes.
     """
     names = [p.strip() for p in policies if p.strip()]
     if int(seeds) < 1:
@@ -329,7 +330,8 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
                     results.append(res)
                     if render:
                         from .rendering import render_episodes
-                        render_episodes(run_cfg, maps, res, render, Path(render_dir or "renders"))
+                        render_episodes(run_cfg, maps, res, render, Path(render_dir or "renders"),
+                                        belief=render_belief)
                     if export_count:
                         from .export import export_episodes as write_exports
                         write_exports(run_cfg, maps, res, export_count, Path(export_dir), export_profile,

@@ -31,7 +31,6 @@ from PIL import Image, ImageDraw, ImageFont
 
 from .env import SearchEnv
 
-BELIEF_LAYER = False   # default of render_episodes(belief=None): evaluate.py --render-belief sets it
 
 AGENT_COLOURS = ((31, 119, 180), (214, 39, 160), (44, 160, 44), (23, 190, 207), (148, 103, 189),
                  (140, 86, 75), (188, 189, 34), (30, 30, 140))
@@ -165,10 +164,10 @@ def _save(img_or_frames, path: Path, **kw) -> None:
 
 
 def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: int = 420, png_px: int = 720,
-                    frame_ms: int = 80, belief: bool | None = None) -> list[Path]:
+                    frame_ms: int = 80, belief: bool = False) -> list[Path]:
     """Replay the first `count` episodes of an evaluation run (`result.actions`) and write
     `<policy>_<scenario>_<N>a_ep<i>.gif` and `.png` for each into out_dir; returns the paths.
-    belief: draw the target-belief layer (None: the module's BELIEF_LAYER)."""
+    belief: draw the target-belief layer (SPEC 7) as a heat map."""
     count = min(int(count), result.episodes)
     if count <= 0 or result.actions is None:
         return []
@@ -180,7 +179,7 @@ def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: in
     env.reset()
     env.hold = True
     tracker = None
-    if BELIEF_LAYER if belief is None else belief:
+    if belief:
         from .policies import TargetBelief
         tracker = TargetBelief(env)
         tracker.update(env, env.all_envs)

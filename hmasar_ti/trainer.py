@@ -44,6 +44,10 @@ from .precision import describe_precision, tune_host_allocator
 REPO_ROOT = Path(__file__).resolve().parent.parent
 # env tensors that are fixed by the map set and config (not saved in a checkpoint)
 _ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs"}
+# scratch the next step overwrites before it reads it (the BFS work arrays; final_obs is read only where an
+# episode ended in that step) and the observation, a function of the rest that a resume rebuilds: kept out
+# of resume states, which are then small enough to commit
+_ENV_SCRATCH = {"bfs_dist", "bfs_queue", "final_obs", "obs"}
 
 METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo", "t_hi", "episodes",
                  "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",
@@ -69,7 +73,7 @@ def _maps_for(cfg: Config):
 def env_state(env: SearchEnv) -> dict:
     """Every state tensor of the env (copies), plus its step-limit range and episode counter."""
     tensors = {k: v.detach().clone() for k, v in vars(env).items()
-               if isinstance(v, torch.Tensor) and k not in _ENV_CONSTANTS}
+               if isinstance(v, torch.Tensor) and k not in _ENV_CONSTANTS | _ENV_SCRATCH}
     return {"tensors": tensors, "limit_lo": env.limit_lo, "limit_hi": env.limit_hi, "started": env._started}
 
 
@@ -81,6 +85,8 @@ def load_env_state(env: SearchEnv, state: dict) -> None:
         cur.copy_(v)
     env.set_step_limits(state["limit_lo"], state["limit_hi"])
     env._started = bool(state["started"])
+    if env._started:
+        env.rebuild_observation()
 
 
 class Trainer:

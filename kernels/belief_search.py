@@ -24,9 +24,10 @@ redone every step; a hysteresis factor keeps an agent on its goal against near t
 import taichi as ti
 
 from .common import FREE, F32_3, I8_3, I32_1, I32_2, I32_3, U8_1
-from .coordination import window_sum
-from .paths import NEIGHBOURS, NO_CELL, bfs_search, first_step, is_frontier
-from .sampling import random_action
+# the state columns and steps 1 and 4 are coordination's (FRONTIER is unused here)
+from .coordination import (ASSIGNED, GOAL, REACHED, STATE_COLUMNS, THROUGH, search_from_agent,  # noqa: F401
+                           search_through_teammates, step_towards_goals, window_sum)
+from .paths import NEIGHBOURS, NO_CELL, is_frontier
 
 MASS_UNIT = 1_000_000   # integer units of one expected target
 I64_3 = ti.types.vector(3, ti.i64)
@@ -34,13 +35,6 @@ LAYERS = 3
 SEEN = 0                # layer order in the `integral` scratch
 BEHIND = 1
 OPEN = 2
-# state columns
-OWNER = 0
-GOAL = 1
-REACHED = 2
-ASSIGNED = 3
-THROUGH = 4
-STATE_COLUMNS = 5
 
 
 @ti.func
@@ -140,13 +134,7 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
     num_agents = agent_pos.shape[1]
     for e, a in actions:
         if active[e]:
-            if state[e, a, OWNER] != episode[e]:
-                state[e, a, OWNER] = episode[e]
-                state[e, a, GOAL] = NO_CELL
-            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-            res = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, avoid_agents)
-            state[e, a, REACHED] = res[0]
-            state[e, a, THROUGH] = 0
+            search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
     for e in range(actions.shape[0]):
         if active[e]:
             for c in range(stride):
@@ -173,12 +161,8 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
                         res = best_goal(known, dist, queue, integral, state, e, a, state[e, a, REACHED],
                                         state[e, a, GOAL], radius, offset, hysteresis_milli, rank_milli)
                         if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
-                            # boxed in by teammates (a one-cell corridor): plan through them, they will move
-                            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-                            bres = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, 0)
-                            state[e, a, REACHED] = bres[0]
-                            state[e, a, THROUGH] = 1
-                            res = best_goal(known, dist, queue, integral, state, e, a, bres[0], state[e, a, GOAL],
+                            reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
+                            res = best_goal(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL],
                                             radius, offset, hysteresis_milli, rank_milli)
                         goal = ti.cast(res[0], ti.i32)
                         num = res[1]
@@ -190,9 +174,4 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
                             pick_den = den
                 state[e, pick, GOAL] = pick_goal
                 state[e, pick, ASSIGNED] = 1
-            for a in range(num_agents):
-                src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-                act = first_step(dist, e, a, width, height, src, state[e, a, GOAL])
-                if act < 0:
-                    act = random_action(seed, episode[e], step[e], a)
-                actions[e, a] = act
+            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

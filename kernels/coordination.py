@@ -133,6 +133,52 @@ def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), i
     return ti.math.ivec2(best, best_u)
 
 
+# ---------------------------------------------------------------- the steps kernels/belief_search.py shares
+@ti.func
+def search_from_agent(known: ti.template(), dist: ti.template(), queue: ti.template(), agent_pos: ti.template(),
+                      state: ti.template(), episode: ti.template(), e: ti.i32, a: ti.i32,
+                      avoid_agents: ti.i32) -> ti.math.ivec2:
+    """Step 1 for one (environment, agent): a new episode clears the goal; the BFS from the agent, the
+    teammates' cells blocked when avoid_agents. Returns bfs_search's (reached, nearest frontier)."""
+    width = known.shape[2]
+    if state[e, a, OWNER] != episode[e]:
+        state[e, a, OWNER] = episode[e]
+        state[e, a, GOAL] = NO_CELL
+    src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+    res = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, avoid_agents)
+    state[e, a, REACHED] = res[0]
+    state[e, a, THROUGH] = 0
+    return ti.math.ivec2(res[0], res[1])
+
+
+@ti.func
+def search_through_teammates(known: ti.template(), dist: ti.template(), queue: ti.template(),
+                             agent_pos: ti.template(), state: ti.template(), e: ti.i32, a: ti.i32) -> ti.i32:
+    """An agent boxed in by teammates (a one-cell corridor) plans through them, they will move: its BFS
+    again without blocking them (once per step, THROUGH). Returns the cells reached."""
+    width = known.shape[2]
+    src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+    res = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, 0)
+    state[e, a, REACHED] = res[0]
+    state[e, a, THROUGH] = 1
+    return res[0]
+
+
+@ti.func
+def step_towards_goals(known: ti.template(), dist: ti.template(), agent_pos: ti.template(), state: ti.template(),
+                       actions: ti.template(), seed: ti.u32, episode: ti.template(), now: ti.i32, e: ti.i32):
+    """Every agent of environment e takes the first action of a shortest path (this step's BFS) to its
+    goal, or a random one (counter-based draw) without a goal."""
+    height = known.shape[1]
+    width = known.shape[2]
+    for a in range(agent_pos.shape[1]):
+        src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+        act = first_step(dist, e, a, width, height, src, state[e, a, GOAL])
+        if act < 0:
+            act = random_action(seed, episode[e], now, a)
+        actions[e, a] = act
+
+
 @ti.kernel
 def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent_pos: I32_3,
                         active: U8_1, dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3, actions: I32_2,
@@ -150,14 +196,8 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
     # 1. the BFS of every (environment, agent), in parallel
     for e, a in actions:
         if active[e]:
-            if state[e, a, OWNER] != episode[e]:
-                state[e, a, OWNER] = episode[e]
-                state[e, a, GOAL] = NO_CELL
-            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-            res = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, avoid_agents)
-            state[e, a, REACHED] = res[0]
+            res = search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
             state[e, a, FRONTIER] = res[1]
-            state[e, a, THROUGH] = 0
     # 2-3. per environment: the value tables and the sequential assignment
     for e in range(actions.shape[0]):
         if active[e]:
@@ -193,12 +233,8 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
                         res = best_goal(known, dist, queue, integral, state, e, a, state[e, a, REACHED],
                                         state[e, a, GOAL], radius, cost, hysteresis_milli, rank_milli)
                         if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
-                            # boxed in by teammates (a one-cell corridor): plan through them, they will move
-                            src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-                            bres = bfs_search(known, e, dist, queue, e, a, src, -1, 0, agent_pos, 0)
-                            state[e, a, REACHED] = bres[0]
-                            state[e, a, THROUGH] = 1
-                            res = best_goal(known, dist, queue, integral, state, e, a, bres[0], state[e, a, GOAL],
+                            reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
+                            res = best_goal(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL],
                                             radius, cost, hysteresis_milli, rank_milli)
                         if pick < 0 or (res[0] >= 0 and (pick_goal < 0 or res[1] > pick_u)):
                             pick = a
@@ -206,9 +242,4 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
                             pick_u = res[1]
                 state[e, pick, GOAL] = pick_goal
                 state[e, pick, ASSIGNED] = 1
-            for a in range(num_agents):
-                src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-                act = first_step(dist, e, a, width, height, src, state[e, a, GOAL])
-                if act < 0:
-                    act = random_action(seed, episode[e], now, a)
-                actions[e, a] = act
+            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, now, e)

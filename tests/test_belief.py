@@ -347,8 +347,6 @@ def test_render_belief_draws_the_heat_map_layer(tmp_path, capsys):
     assert evaluate_script.main([*args, "--render-dir", str(tmp_path / "plain")]) == 0
     assert evaluate_script.main([*args, "--render-dir", str(tmp_path / "heat"), "--render-belief"]) == 0
     capsys.readouterr()
-    from hmasar_ti import rendering
-    rendering.BELIEF_LAYER = False
     name = "belief_alpha_2a_ep0000.png"
     plain = np.asarray(Image.open(tmp_path / "plain" / name).convert("RGB")).astype(int)
     heat = np.asarray(Image.open(tmp_path / "heat" / name).convert("RGB")).astype(int)

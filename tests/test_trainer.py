@@ -127,6 +127,17 @@ def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     assert not torch.equal(_params(other), _params(half))
 
 
+def test_resume_state_holds_no_scratch_and_is_small(tmp_path):
+    # what the next step overwrites (BFS arrays, final_obs) or rebuilds (obs) stays out of last.pt: the env
+    # part is then below one float32 observation per env, the size that makes a resume state committable
+    trainer = Trainer(tiny_cfg("hct", "train.total_steps=64"), tmp_path, maps=room_maps(4, 3))
+    trainer.run()
+    saved = load_checkpoint(tmp_path / "last.pt")["trainer"]["env"]["tensors"]
+    env_bytes = sum(v.numel() * v.element_size() for v in saved.values())
+    assert env_bytes < trainer.env.obs.numel() * trainer.env.obs.element_size()
+    assert {"known", "last_seen", "agent_pos", "target_pos"} <= set(saved)
+
+
 def test_checkpoint_records_config_and_rejects_mismatch(tmp_path):
     cfg = tiny_cfg("hct", "train.total_steps=64")
     trainer = Trainer(cfg, tmp_path, maps=room_maps(4, 3))

@@ -40,7 +40,7 @@ from .happo import HAPPO, Diagnostics
 from .rollout import Rollout
 
 PROBE_WINDOW = 32      # iterations over which the learner-alone success rate is reported
-TEACHER_TENSORS = ("state", "integral", "frontier", "stalest")   # planner state kept in a checkpoint
+TEACHER_TENSORS = ("state", "frontier", "stalest")   # planner state kept in a checkpoint (not its scratch)
 MARK_VALUES = (0.5, 1.0, -4.5, -5.5, -6.5, 5.5)                   # unknown, wall, own marks, teammate (SPEC 2)
 
 
