@@ -100,8 +100,10 @@ def main() -> int:
                             color=colour)
             acc = [(x, a) for x, a in zip(seg["x"], seg["acc"]) if a is not None]
             if acc:
+                first = not any(s["acc"] and any(a is not None for a in s["acc"]) for s in segments[:j])
                 ax_acc.plot([x for x, _ in acc], smooth([100 * a for _, a in acc], args.smooth), style,
-                            color=colour, lw=1.2, label=f"{label}: on its own states, training maps")
+                            color=colour, lw=1.2,
+                            label=f"{label}: learner's own states, training maps" if first else None)
     for label, steps, path in args.point:
         if label not in chains:
             p.error(f"--point {label!r}: no --chain has that label (labels: {', '.join(chains)})")
