@@ -80,8 +80,14 @@ class Curriculum:
             return False
         stepped = self.record(sum(self.returns) / len(self.returns))
         if stepped:
-            self.returns.clear()        # the next stage's R is measured on its own episodes only
+            self.returns.clear()        # the next stage's R: its own episodes only (the trainer drops the
+                                        # returns of episodes that started before the step-up)
         return stepped
+
+    @property
+    def window_full(self) -> bool:
+        """R is measured on a full window (always with window 0: then R is one iteration's mean)."""
+        return self.window == 0 or len(self.returns) >= self.window
 
     @property
     def window_mean(self) -> float | None:

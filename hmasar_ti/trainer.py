@@ -126,6 +126,10 @@ class Trainer:
         self.ep_return = torch.zeros(E, device=dev)          # (E,) running return (mean over agents) of each episode
         self.stats = torch.zeros(6, dtype=torch.float64, device=dev)  # episodes, return, success, found, length, collisions
         self.finished_returns = torch.zeros((T, E), dtype=torch.float64, device=dev)  # return of the episode ending at (t, e), 0 elsewhere
+        # (E,) the env's running episode started under the current curriculum stage: only such episodes
+        # enter the stage's window (set_step_limits reaches an episode only when it starts)
+        self.in_stage = torch.ones(E, dtype=torch.bool, device=dev)
+        self.stage_ended = torch.zeros((T, E), dtype=torch.bool, device=dev)  # (t, e) ended a stage episode
         self.iteration = 0
         self.env_steps = 0
         self.wall_s = 0.0
@@ -177,6 +181,8 @@ class Trainer:
                                        (info.episode_steps.double() * d).sum(),
                                        info.collided.double().sum()])
             torch.mul(self.ep_return.double(), d, out=self.finished_returns[t])  # (E,) the ended episodes' returns
+            torch.logical_and(done, self.in_stage, out=self.stage_ended[t])
+            self.in_stage |= done                                           # the next episode starts in this stage
             self.ep_return.masked_fill_(done, 0.0)
         buf.next_obs.copy_(env.obs)
         torch.div(env.step_count, env.step_limit, out=buf.next_time_frac)
@@ -197,12 +203,11 @@ class Trainer:
         self.wall_s += t2 - t0
         if self.world is not None:
             self.world.sum_(self.stats)                      # the episode statistics of every rank
-        # one read per iteration: the statistics, then which (t, e) ended an episode and its return
-        ended = self.buf.dones.reshape(-1).double()
-        host = torch.cat([self.stats, ended, self.finished_returns.reshape(-1)]).tolist()
+        # one read per iteration: the statistics and the returns of the stage's episodes that ended, in the
+        # order they finished (row-major over (t, e))
+        host = torch.cat([self.stats, self.finished_returns[self.stage_ended]]).tolist()
         n, ret, succ, found, length, coll = host[:6]
-        TE = len(ended)
-        returns = [r for d, r in zip(host[6:6 + TE], host[6 + TE:]) if d]  # in the order they finished
+        returns = host[6:]
         mean_reward = ret / n if n else float("nan")
         # E: the curriculum's, or the fixed step limit without curriculum
         row_e = self.curriculum.e if self.curriculum.enabled else self.cfg.env.max_steps
@@ -214,6 +219,7 @@ class Trainer:
             stepped, self.wall_s = self.world.decide_curriculum(self.curriculum, returns, self.wall_s)
         if stepped:
             self.env.set_step_limits(*self.curriculum.step_limit_range())
+            self.in_stage.zero_()
         window_R = self.curriculum.window_mean
         row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
                "steps_per_s": round(E * T * W / (t2 - t0), 1), "E": row_e, "t_lo": lo, "t_hi": hi, "episodes": int(n),
@@ -226,8 +232,10 @@ class Trainer:
         row.update({k: v for k, v in upd.items() if k in self.fields})
         if self.world is not None:
             row["world_size"] = W
-        if n:
-            score = (row_e, mean_reward if window_R is None else window_R)  # best.pt: the furthest curriculum stage, then the best reward in it
+        # best.pt: the furthest curriculum stage, then the best R in it, once the window is full (a mean of
+        # the first few episodes of a stage would be a lucky draw that a full window rarely beats)
+        if n and self.curriculum.window_full:
+            score = (row_e, mean_reward if window_R is None else window_R)
             if self.best_score is None or score > self.best_score:
                 self.best_score = score
                 self._best_pending = True
@@ -300,7 +308,8 @@ class Trainer:
                 "algo_state": self.algo.state_dict(), "curriculum": self.curriculum.state_dict(),
                 "trainer": {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
                             "best_score": self.best_score, "generator": self.gen.get_state(),
-                            "ep_return": self.ep_return.clone(), "env": env_state(self.env)}}
+                            "ep_return": self.ep_return.clone(), "in_stage": self.in_stage.clone(),
+                            "env": env_state(self.env)}}
 
     def save(self, path: Path) -> None:
         if self.world is None:
@@ -319,7 +328,8 @@ class Trainer:
         the algorithm's per-rank state (hmasar_ti.distributed.RANK_LOCAL_ALGO_KEYS)."""
         from .distributed import RANK_LOCAL_ALGO_KEYS
         algo = {k: v for k, v in self.algo.state_dict().items() if k in RANK_LOCAL_ALGO_KEYS}
-        return {"generator": self.gen.get_state(), "ep_return": self.ep_return.clone(), "env": env_state(self.env),
+        return {"generator": self.gen.get_state(), "ep_return": self.ep_return.clone(),
+                "in_stage": self.in_stage.clone(), "env": env_state(self.env),
                 "algo": algo}
 
     def export(self, path: Path, source: str = "best.pt") -> None:
@@ -377,6 +387,8 @@ class Trainer:
         self.best_score = tuple(st["best_score"]) if st["best_score"] is not None else None
         self.gen.set_state(mine["generator"].cpu())   # set_state takes a CPU ByteTensor, whatever the device
         self.ep_return.copy_(mine["ep_return"])
+        if "in_stage" in mine:                       # absent in resume states written before it existed
+            self.in_stage.copy_(mine["in_stage"])
         load_env_state(self.env, mine["env"])
         if not self.main:
             return                                   # the run folder is rank 0's

@@ -138,6 +138,37 @@ def test_resume_state_holds_no_scratch_and_is_small(tmp_path):
     assert {"known", "last_seen", "agent_pos", "target_pos"} <= set(saved)
 
 
+def test_curriculum_window_takes_only_episodes_started_in_the_stage(tmp_path):
+    # an episode running at a step-up keeps the old stage's step limit: its return is not the new stage's
+    trainer = Trainer(tiny_cfg("hct", "train.total_steps=100000", "curriculum.patience=1", "curriculum.window=0"),
+                      tmp_path, maps=room_maps(4, 3))
+    excluded = steps_up = 0
+    for _ in range(8):
+        fresh = trainer.in_stage.clone()                          # (E,) at the start of the iteration
+        e_before = trainer.curriculum.e
+        trainer.iterate()
+        dones = trainer.buf.dones                                 # (T, E)
+        expect = torch.zeros_like(dones)
+        for t in range(dones.shape[0]):
+            expect[t] = dones[t] & fresh
+            fresh |= dones[t]
+        assert torch.equal(trainer.stage_ended, expect)
+        excluded += int((dones & ~expect).sum())
+        if trainer.curriculum.e != e_before:
+            steps_up += 1
+            assert not trainer.in_stage.any()
+    assert steps_up >= 2 and excluded > 0
+
+
+def test_best_checkpoint_waits_for_a_full_window(tmp_path):
+    Trainer(tiny_cfg("hct", "train.total_steps=256", "curriculum.window=100000"), tmp_path / "a",
+            maps=room_maps(4, 3)).run()
+    assert not (tmp_path / "a" / "best.pt").exists()          # no R measured on a full window yet
+    Trainer(tiny_cfg("hct", "train.total_steps=256", "curriculum.window=0"), tmp_path / "b",
+            maps=room_maps(4, 3)).run()
+    assert (tmp_path / "b" / "best.pt").is_file()
+
+
 def test_checkpoint_records_config_and_rejects_mismatch(tmp_path):
     cfg = tiny_cfg("hct", "train.total_steps=64")
     trainer = Trainer(cfg, tmp_path, maps=room_maps(4, 3))
