@@ -78,6 +78,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if bool(args.tables) == bool(args.policy):
         p.error("give --policy NAME[,NAME...] or --tables (not both)")
+    if args.tables:
+        ignored = [flag for flag, given in (("--checkpoint", args.checkpoint), ("--hybrid/--no-hybrid", args.hybrid is not None),
+                                            ("--render", args.render), ("--robot", args.robot), ("--export", args.export),
+                                            ("--plot", args.plot)) if given]
+        if ignored:
+            p.error(f"--tables runs every shipped model with and without the hybrid mechanism and takes none of "
+                    f"{', '.join(ignored)}; run those with --policy")
     if args.seeds < 1:
         p.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.render < 0:

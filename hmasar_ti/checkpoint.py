@@ -163,8 +163,8 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
     if path is None:
         path = default_model_path(name, cfg)
         if not path.is_file():
-            raise CheckpointError(f"{missing_model_message(name, cfg)}; train one with "
-                                  f"`python train.py --config configs/{name}.yaml` and pass runs/<name>/last.pt")
+            raise CheckpointError(f"{missing_model_message(name, cfg)} (e.g. `python train.py --config "
+                                  f"configs/{name}.yaml`, then --checkpoint runs/<name>/last.pt)")
     ckpt = load_checkpoint(path)
     if ckpt["algo"] != name:
         raise CheckpointError(f"checkpoint {ckpt['path']} was trained with algo {ckpt['algo']!r}, "

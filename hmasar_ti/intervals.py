@@ -2,6 +2,10 @@
 
 - SR: the Wilson score interval (Wilson 1927) of a binomial proportion, which stays inside [0, 100] and
   is not degenerate at 0 or 100 % successes, unlike the normal approximation.
+  With `--seeds K` (groups given) the interval is Wilson's at the observed rate with n = the number of
+  maps: the K episodes of one map are positively correlated, so the effective sample lies between the
+  maps and the episodes, and counting maps is the conservative end (a bootstrap would collapse to a
+  point at 0 or 100 %).
 - ASC (and AFT): a percentile bootstrap of the mean. With `--seeds K` every map is played K times, so
   the resampled unit is the map (its K episodes together, a cluster bootstrap): episodes on the same map
   are not independent, and resampling them one by one would make the interval too narrow.
@@ -20,8 +24,8 @@ import numpy as np
 Z95 = 1.959963984540054   # the standard normal's 97.5 % quantile
 
 
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of successes / n, in percent."""
+def wilson_interval(successes: float, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of successes / n, in percent (successes may be fractional: a rate x n)."""
     if n <= 0:
         raise ValueError(f"wilson_interval needs n >= 1 trials, got {n}")
     if not 0 <= successes <= n:
@@ -64,7 +68,12 @@ def metric_intervals(steps: Sequence[int], found: Sequence[int], success: Sequen
                      groups: Sequence[int] | None = None, seed: int = 0) -> dict:
     """{"SR_ci": (lo, hi), "ASC_ci": ..., "AFT_ci": ...}: 95 % intervals of SPEC 5's means."""
     success = np.asarray(success, dtype=bool)
-    return {"SR_ci": wilson_interval(int(success.sum()), int(success.size)),
+    if groups is None:
+        sr_ci = wilson_interval(int(success.sum()), int(success.size))
+    else:
+        maps = int(np.unique(np.asarray(groups)).size)
+        sr_ci = wilson_interval(float(success.mean()) * maps, maps)
+    return {"SR_ci": sr_ci,
             "ASC_ci": bootstrap_mean_interval(steps, groups, seed=seed),
             "AFT_ci": bootstrap_mean_interval(found, groups, seed=seed + 1)}
 

@@ -33,7 +33,8 @@ def cpu_bf16_flags() -> tuple[str, ...]:
 
 
 def resolve_precision(name: str, device: torch.device) -> str:
-    """`auto|bf16|fp32` -> "bf16" or "fp32" for this device; explicit bf16 on hardware without it is an error."""
+    """`auto|bf16|fp32` -> "bf16" or "fp32" for this device. Explicit bf16 on a GPU without it is an error;
+    on a CPU without the bf16 instructions it runs (emulated, correct but slow: describe_precision says so)."""
     if name not in PRECISIONS:
         raise ValueError(f"train.precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
     if device.type == "cuda":
@@ -41,7 +42,6 @@ def resolve_precision(name: str, device: torch.device) -> str:
         where = f"CUDA device {torch.cuda.get_device_name(device)}"
     else:
         fast = bool(cpu_bf16_flags()) and torch.backends.mkldnn.is_available()
-        where = "this CPU (no amx_bf16 / avx512_bf16 flag, or torch without oneDNN)"
     if name == "bf16" and not fast and device.type == "cuda":
         raise ValueError(f"train.precision=bf16 was asked for, but {where} does not support bf16")
     if name == "auto":
@@ -52,7 +52,10 @@ def resolve_precision(name: str, device: torch.device) -> str:
 def describe_precision(precision: str, device: torch.device) -> str:
     if precision == "fp32":
         return f"precision fp32 on {device}"
-    hw = ", ".join(cpu_bf16_flags()) if device.type == "cpu" else torch.cuda.get_device_name(device)
+    if device.type == "cpu":
+        hw = ", ".join(cpu_bf16_flags()) or "emulated: this CPU has no amx_bf16 / avx512_bf16, so it is slow"
+    else:
+        hw = torch.cuda.get_device_name(device)
     return f"precision bf16 autocast on {device} ({hw}); fp32 master weights, optimiser, log-probs and losses"
 
 

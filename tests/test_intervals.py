@@ -87,3 +87,21 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch):
     assert row["seeds"] == 2 and row["episodes"] == 12 and len(row["SR_ci"]) == 2
     assert row["SR_ci"][0] <= row["SR"] <= row["SR_ci"][1]
     assert any("hct" in m for m in data["left_out"])          # no hct model in this models folder
+
+
+def test_tables_refuses_the_flags_it_would_ignore(capsys):
+    import evaluate as evaluate_script
+    with pytest.raises(SystemExit):
+        evaluate_script.main(["--tables", "--no-hybrid", "--render", "2", "--no-progress"])
+    err = capsys.readouterr().err
+    assert "--tables" in err and "--hybrid/--no-hybrid" in err and "--render" in err
+
+
+def test_sr_interval_with_seeds_counts_maps_not_episodes():
+    from hmasar_ti.intervals import metric_intervals, wilson_interval
+    success = [True] * 150 + [False] * 50                  # 50 maps x 4 seeds, 75 %
+    groups = list(range(50)) * 4
+    grouped = metric_intervals([100] * 200, [6] * 200, success, groups=groups)["SR_ci"]
+    assert grouped == pytest.approx(wilson_interval(37.5, 50))
+    alone = metric_intervals([100] * 200, [6] * 200, success)["SR_ci"]
+    assert grouped[1] - grouped[0] > 1.8 * (alone[1] - alone[0])   # about sqrt(4) times as wide

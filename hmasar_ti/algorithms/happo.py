@@ -35,7 +35,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from ..network import Actor, Critic, stacked_logits, team_state
+from ..network import Actor, Critic, sample_categorical, stacked_logits, team_state
 from ..precision import autocast, resolve_precision
 from . import register
 from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize,
@@ -58,8 +58,7 @@ class Diagnostics:
         self.counts[i] += 1
 
     def read(self) -> dict[str, float]:
-        means = (self.sums / self.counts.clamp(min=1)).tolist()             # the one host read
-        counted = self.counts.tolist()
+        means, counted = torch.stack([self.sums / self.counts.clamp(min=1), self.counts]).tolist()  # one host read
         return {n: (means[i] if counted[i] else float("nan")) for n, i in self.index.items()}
 
 
@@ -118,6 +117,9 @@ class HAPPO:
         """Critic output (normalised scale): obs (B, N, S, S), time_frac (B,) -> (B, N) (team: one value
         per environment, repeated over the agents). In chunks, for memory."""
         B, N = obs.shape[:2]
+        if self.team_critic and time_frac is None:
+            raise ValueError("the team critic (algo.critic_input: team) needs time_frac (B,): the share of the "
+                             "step limit used, a plane of its input")
         step = self.chunk_size(B)
         out = []
         with self.autocast():
@@ -136,7 +138,7 @@ class HAPPO:
         """obs (E, N, S, S), time_frac (E,) -> actions (E, N) int64, log pi(a|o) (E, N), values (E, N)."""
         logits = self._logits(obs)                                                   # (E, N, 4)
         logp_all = torch.log_softmax(logits, -1)                                     # (E, N, 4) fp32
-        actions = (logp_all.exp() / torch.empty_like(logp_all).exponential_(1, generator=self.gen)).argmax(-1)
+        actions = sample_categorical(logp_all.exp(), self.gen)                       # (E, N)
         logp = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)                # (E, N)
         return actions, logp, self.values_of(obs, time_frac)
 

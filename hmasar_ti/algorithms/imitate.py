@@ -34,6 +34,7 @@ import torch
 
 from kernels import paths
 
+from ..network import sample_categorical
 from ..policies import make_policy
 from . import register
 from .happo import HAPPO, Diagnostics
@@ -97,17 +98,6 @@ class LabelledStates:
     def sample(self, idx: torch.Tensor):
         return self.codec.decode(self.obs[idx]), self.targets[idx], self.actions[idx]
 
-    def state_dict(self) -> dict:
-        return {"obs": self.obs[:self.size].clone(), "targets": self.targets[:self.size].clone(),
-                "actions": self.actions[:self.size].clone(), "ptr": self.ptr, "size": self.size}
-
-    def load_state_dict(self, s: dict) -> None:
-        n = int(s["size"])
-        self.obs[:n].copy_(s["obs"])
-        self.targets[:n].copy_(s["targets"])
-        self.actions[:n].copy_(s["actions"])
-        self.ptr, self.size = int(s["ptr"]), n
-
 
 @register("imitate")
 class Imitate(HAPPO):
@@ -167,6 +157,8 @@ class Imitate(HAPPO):
         labels the state at rollout slot t."""
         if self.env is None:
             raise RuntimeError("imitate: bind_env(env) must be called before act (the Trainer does it)")
+        if t is None:
+            raise ValueError("imitate.act needs t, the rollout slot whose labels it writes")
         env = self.env
         teacher = self.teacher.act(env).long()                                      # (E, N)
         self.teacher_actions[t].copy_(teacher)
@@ -180,7 +172,7 @@ class Imitate(HAPPO):
             self.targets[t].scatter_(-1, teacher.unsqueeze(-1), 1)
         logp_all = torch.log_softmax(self._logits(obs), -1)                        # (E, N, 4)
         self.greedy[t].copy_(logp_all.argmax(-1))
-        learner = (logp_all.exp() / torch.empty_like(logp_all).exponential_(1, generator=self.gen)).argmax(-1)
+        learner = sample_categorical(logp_all.exp(), self.gen)                      # (E, N)
         coin = torch.rand(teacher.shape, generator=self.gen, device=teacher.device)  # (E, N)
         use_teacher = (coin < self.beta()) & ~self.probe
         actions = torch.where(use_teacher, teacher, learner)                        # (E, N)
