@@ -10,7 +10,7 @@ unchanged. With K ranks:
   next rank's range); its sampling generator is seeded with train.seed + 1_000_003 * r;
 - the networks start identical (the same torch.manual_seed(train.seed) on every rank, then rank 0's
   parameters are broadcast) and stay identical: every optimiser step that goes through
-  HAPPO._step (hct, happo, happo_nc, mappo, imitate: each agent's step of the sequential update, the
+  HAPPO._apply (hct, happo, happo_nc, mappo, imitate: each agent's step of the sequential update, the
   critic's, imitate's) averages the gradients over the ranks (one all-reduce of the flattened
   gradients) before the norm clip and the Adam step; the sequential update's agent order is rank 0's;
   the factor of eq. 10 is computed on each rank's own samples, and advantages are normalised over
@@ -47,6 +47,19 @@ def launched_by_torchrun() -> bool:
     return "RANK" in os.environ and "WORLD_SIZE" in os.environ and "LOCAL_RANK" in os.environ
 
 
+def _pin_visible_gpu(local: int) -> str:
+    """Restrict this process to the local-th GPU of those visible (CUDA_VISIBLE_DEVICES, else all) and
+    return the new value. A rank without a GPU is left with none ("-1"): torch then sees no GPU."""
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if visible is None:
+        pinned = str(local)
+    else:
+        ids = [v.strip() for v in visible.split(",") if v.strip()]
+        pinned = ids[local] if local < len(ids) else "-1"
+    os.environ["CUDA_VISIBLE_DEVICES"] = pinned
+    return pinned
+
+
 class World:
     """This process's place among the ranks, and the collectives the trainer and HAPPO call."""
 
@@ -61,16 +74,19 @@ class World:
         torch sees a GPU). Returns (the World, the device string this rank trains on)."""
         rank, size, local = (int(os.environ[k]) for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK"))
         name = str(device)
+        if name.startswith("cuda") or name == "auto":
+            # Taichi's CUDA back end takes the first visible GPU and has no device argument, so each rank
+            # sees only its own GPU (as cuda:0 for torch too); this must precede CUDA's initialisation
+            pinned = _pin_visible_gpu(local)
         if name == "auto":
             name = "cuda" if torch.cuda.is_available() else "cpu"
         if name.startswith("cuda"):
             if not torch.cuda.is_available():
-                raise DistributedError(f"device {device!r} was asked for but torch sees no CUDA GPU; use device=cpu")
-            if local >= torch.cuda.device_count():
-                raise DistributedError(f"local rank {local} has no GPU: torch sees {torch.cuda.device_count()}; "
-                                       f"use at most that many processes per node")
-            torch.cuda.set_device(local)
-            backend, dev = "nccl", f"cuda:{local}"
+                raise DistributedError(f"device {device!r} was asked for but local rank {local} sees no CUDA GPU "
+                                       f"(CUDA_VISIBLE_DEVICES={pinned!r}); use device=cpu, or at most as many "
+                                       f"processes per node as GPUs")
+            torch.cuda.set_device(0)
+            backend, dev = "nccl", "cuda:0"
         elif name == "cpu":
             backend, dev = "gloo", "cpu"
         else:
@@ -87,8 +103,8 @@ class World:
 
     def bind(self, algo) -> None:
         """Hook the algorithm's optimiser steps to this World and make its networks rank 0's."""
-        if not hasattr(algo, "_step") or not hasattr(algo, "update_actors"):
-            raise DistributedError(f"torchrun training averages gradients in HAPPO._step, which "
+        if not hasattr(algo, "_apply") or not hasattr(algo, "update_actors"):
+            raise DistributedError(f"torchrun training averages gradients in HAPPO._apply, which "
                                    f"algo.name={algo.cfg.algo.name} does not use (its optimiser steps are its "
                                    f"own); train it with a plain `python train.py`, or pick hct, happo, "
                                    f"happo_nc, mappo or imitate")

@@ -344,15 +344,16 @@ def evaluate(cfg: Config, policies: Sequence[str], checkpoint: str | None = None
 
 def merge_seeds(first: RunResult, more: Sequence[RunResult]) -> RunResult:
     """One result over several seeds of the same episodes: the episodes concatenated seed after seed,
-    the metrics over all of them, the ASC / AFT intervals resampling maps (an episode's index is its map)."""
+    the metrics over all of them, the intervals by map (an episode's index is its map). The robot-level
+    numbers stay the first seed's (tracked on its episodes only) and say so (`robot["seeds"]`)."""
     runs = [first, *more]
     steps = np.concatenate([r.steps for r in runs])
     found = np.concatenate([r.found for r in runs])
     success = np.concatenate([r.success for r in runs])
     groups = np.tile(np.arange(first.episodes), len(runs))
     merged = RunResult(first.policy, first.scenario, first.agents, first.episodes * len(runs), steps, found, success,
-                       sum(r.wall_s for r in runs), first.actions, positions=first.positions, robot=first.robot,
-                       seeds=len(runs))
+                       sum(r.wall_s for r in runs), first.actions, positions=first.positions,
+                       robot=None if first.robot is None else {**first.robot, "seeds": 1}, seeds=len(runs))
     merged.metrics = compute_metrics(steps, found, success)
     merged.metrics.update(metric_intervals(steps, found, success, groups=groups))
     return merged
@@ -508,7 +509,9 @@ def format_robot_table(rows: Sequence[RunResult], width: int = 9) -> str:
     first = rows[0].robot
     head = (f"Robot {first['robot']}: cell {first['cell_size_m']:g} m, step period {first['step_period_s']:g} s; "
             f"feasible share of agent steps / moves / team steps (%), mission time at the minimal step "
-            f"durations / at the step period (s), turns and U-turns per episode (all agents), largest end-pose error")
+            f"durations / at the step period (s), turns and U-turns per episode (all agents), largest end-pose error"
+            + ("; over the first seed's episodes" if any(r.robot.get("seeds") == 1 and r.seeds > 1 for r in rows)
+               else ""))
     lines = [head, f"{'Algorithm':<{width}}  {'Feas%':>7}  {'FeasMv%':>7}  {'Team%':>7}  {'T_min s':>8}  "
                    f"{'T_per s':>8}  {'Turns':>7}  {'U-turns':>7}  {'PoseErr mm':>10}"]
     for r in rows:

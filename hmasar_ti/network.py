@@ -27,8 +27,10 @@ token mixing); its "token block" runs after the transpose, an MLP over the C cha
 36 positions (Mixer's channel mixing). The order of operations is exactly the Mixer's.
 
 Actor and critic have separate parameters (HAPPO: one actor per agent, one critic). The critic reads
-the same per-agent observation as the actor, not a global state: the team shares one known map
-(SPEC §1), so each agent's map already holds the whole team's knowledge, and the value is per agent.
+either each agent's own observation (`algo.critic_input: agent`, one value per agent: the team shares
+one known map, SPEC §1, so each agent's map already holds the whole team's knowledge) or the team state
+(`team`, configs/hct.yaml's default: `team_state`, the agents' maps merged plus a plane of the share of
+the step limit used, one value per environment; `Critic(in_channels=2)`).
 """
 from __future__ import annotations
 

@@ -239,7 +239,7 @@ class BeliefPolicy(Policy):
         p = self.cfg.planner
         self._params = (int(p.belief_radius), int(p.belief_offset), round(p.belief_unknown_weight * 1000),
                         round(p.belief_explore * belief_search.MASS_UNIT), round(p.belief_hysteresis * 1000),
-                        round(p.belief_rank_cost * 1000), 1)
+                        round(p.belief_rank_cost * 1000), int(p.avoid_agents))
 
     @property
     def belief(self) -> torch.Tensor:

@@ -74,3 +74,16 @@ def test_two_ranks_identical_networks_one_run_folder_and_resume(tmp_path):
     rows = metrics(run)
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
     assert int(rows[-1]["env_steps"]) == 8 * E * T
+
+
+def test_each_rank_sees_only_its_own_gpu(monkeypatch):
+    # Taichi's CUDA back end runs on the first visible GPU: rank k must see only the k-th
+    import os
+
+    from hmasar_ti.distributed import _pin_visible_gpu
+    monkeypatch.delenv("CUDA_VISIBLE_DEVICES", raising=False)
+    assert _pin_visible_gpu(1) == "1" and os.environ["CUDA_VISIBLE_DEVICES"] == "1"
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2, 5")
+    assert _pin_visible_gpu(1) == "5"
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2,5")
+    assert _pin_visible_gpu(2) == "-1"          # more ranks than GPUs: none, and from_torchrun says so

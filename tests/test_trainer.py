@@ -92,14 +92,18 @@ def _params(trainer) -> torch.Tensor:
 
 
 # imitate: its ring buffer is not checkpointed (see README), so the bit-identical resume holds without one
-RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"]}
+RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"],
+                # the belief teacher's tracker is planner state a resume must restore
+                "imitate+belief": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4",
+                                   "algo.teacher=belief"]}
 
 
-@pytest.mark.parametrize("algo", ["hct", "masac", "imitate"])
+@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief"])
 def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     maps = room_maps(8, 2)
     k = 6
     extra = RESUME_EXTRA.get(algo, [])
+    algo = algo.split("+")[0]
     straight = Trainer(tiny_cfg(algo, f"train.total_steps={k * 64}", *extra), tmp_path / "a", maps=maps)
     straight.run()
     half = Trainer(tiny_cfg(algo, f"train.total_steps={k // 2 * 64}", *extra), tmp_path / "b", maps=maps)

@@ -9,7 +9,7 @@ default `coordinated`), online, on the states that the learner itself reaches:
                  beta_k = max(teacher_floor, 1 - k / teacher_decay) at iteration k. The first
                  `probe_envs` environments always act with the learner alone: their episodes give the
                  learner-alone success rate, and their states the accuracy on the learner's own states.
-  each rollout   the actor takes `imitation_epochs` passes of minibatch steps on
+  each rollout   the actor takes about `imitation_epochs` x rollout / minibatch steps (samples drawn with replacement) on
                      L = -log P_pi(target | o) - entropy_coef * H(pi(.|o))
                  target `action`: the teacher's action (cross-entropy); target `path` (default): every
                  move that starts a shortest path to the teacher's goal (kernels/paths.shortest_moves),
@@ -41,7 +41,8 @@ from .happo import HAPPO, Diagnostics
 from .rollout import Rollout
 
 PROBE_WINDOW = 32      # iterations over which the learner-alone success rate is reported
-TEACHER_TENSORS = ("state", "frontier", "stalest")   # planner state kept in a checkpoint (not its scratch)
+# planner state kept in a checkpoint (not its scratch); dotted: an attribute's tensor (the belief planner's tracker)
+TEACHER_TENSORS = ("state", "frontier", "stalest", "tracker.belief", "tracker.state")
 MARK_VALUES = (0.5, 1.0, -4.5, -5.5, -6.5, 5.5)                   # unknown, wall, own marks, teammate (SPEC 2)
 
 
@@ -236,16 +237,20 @@ class Imitate(HAPPO):
             else:
                 o, tgt = fresh[0][idx], fresh[1][idx]
             for i, actor, opt in owners:
-                oi, ti = (o, tgt) if self.shared_actor else (o[:, i], tgt[:, i])
-                with self.autocast():
-                    logits = actor(oi).float()                                      # (b, 4)
-                logp = torch.log_softmax(logits, -1)                                # (b, 4)
-                # -log P(target): the summed probability of the target moves
-                L_imitation = -torch.logsumexp(logp.masked_fill(~ti, float("-inf")), -1).mean()
-                entropy = -(logp.exp() * logp).sum(-1).mean()
-                diag.add("grad_norm_actor", self._step(opt, actor, L_imitation - a.entropy_coef * entropy))
-                diag.add("imitation_loss", L_imitation.detach())
-                diag.add("entropy", entropy.detach())
+                oi, ti = (o, tgt) if self.shared_actor else (o[:, i], tgt[:, i])   # (b, S, S), (b, 4)
+
+                def loss_of(s: int, e: int, actor=actor, oi=oi, ti=ti) -> torch.Tensor:
+                    with self.autocast():
+                        logits = actor(oi[s:e]).float()                             # (c, 4)
+                    logp = torch.log_softmax(logits, -1)                            # (c, 4)
+                    # -log P(target): the summed probability of the target moves
+                    L_imitation = -torch.logsumexp(logp.masked_fill(~ti[s:e], float("-inf")), -1).mean()
+                    entropy = -(logp.exp() * logp).sum(-1).mean()
+                    diag.add("imitation_loss", L_imitation)
+                    diag.add("entropy", entropy)
+                    return L_imitation - a.entropy_coef * entropy
+
+                diag.add("grad_norm_actor", self._accumulated_step(opt, actor, oi.shape[0], loss_of))
         self.update_critic(obs, x["time_frac"], x["critic_old"], x["returns"], diag, epochs=a.value_epochs)
         n, succ, found = self.probe_stats.sum(0).unbind()
         diag.add("beta", self.beta())
@@ -274,8 +279,8 @@ class Imitate(HAPPO):
         state["probe_stats"] = self.probe_stats.clone()
         # the buffer is not saved: hundreds of MB in a resume state that must be small enough to commit;
         # a resumed run refills it from its next rollouts (so with a buffer it is not bit-identical)
-        state["teacher"] = {k: getattr(self.teacher, k).clone() for k in TEACHER_TENSORS
-                            if isinstance(getattr(self.teacher, k, None), torch.Tensor)}
+        state["teacher"] = {k: _teacher_tensor(self.teacher, k).clone() for k in TEACHER_TENSORS
+                            if isinstance(_teacher_tensor(self.teacher, k), torch.Tensor)}
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -283,4 +288,12 @@ class Imitate(HAPPO):
         self.iteration = int(state["iteration"])
         self.probe_stats.copy_(state["probe_stats"])
         for k, v in state.get("teacher", {}).items():
-            getattr(self.teacher, k).copy_(v)
+            _teacher_tensor(self.teacher, k).copy_(v)
+
+
+def _teacher_tensor(teacher, name: str):
+    """teacher.<name>, following dots (None where an attribute is missing)."""
+    obj = teacher
+    for part in name.split("."):
+        obj = getattr(obj, part, None)
+    return obj
