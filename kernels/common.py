@@ -66,12 +66,19 @@ def below(h: ti.u32, n: ti.i32) -> ti.i32:
 
 
 @ti.func
-def is_wall(maps: ti.template(), m: ti.i32, r: ti.i32, c: ti.i32) -> ti.i32:
-    """1 where (r, c) of map m is a wall or outside the grid."""
+def is_wall_hw(maps: ti.template(), m: ti.i32, r: ti.i32, c: ti.i32, height: ti.template(),
+               width: ti.template()) -> ti.i32:
+    """1 where (r, c) of map m is a wall or outside the height x width grid (sizes may be compile-time)."""
     wall = 1
-    if 0 <= r < maps.shape[1] and 0 <= c < maps.shape[2]:
+    if 0 <= r < height and 0 <= c < width:
         wall = ti.cast(maps[m, r, c], ti.i32)
     return wall
+
+
+@ti.func
+def is_wall(maps: ti.template(), m: ti.i32, r: ti.i32, c: ti.i32) -> ti.i32:
+    """1 where (r, c) of map m is a wall or outside the grid."""
+    return is_wall_hw(maps, m, r, c, maps.shape[1], maps.shape[2])
 
 
 @ti.func

@@ -2,7 +2,7 @@
 import taichi as ti
 
 from .common import (I32_1, I32_2, I32_3, I32_4, STREAM_AGENT_PLACE, STREAM_START_CENTRE, U8_2, U8_3, below,
-                     draw_u32, is_wall, map_of)
+                     draw_u32, is_wall, is_wall_hw, map_of)
 
 
 @ti.func
@@ -21,10 +21,9 @@ def action_delta(action: ti.i32) -> ti.math.ivec2:
 
 
 @ti.func
-def repeats_at(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, r: ti.i32, c: ti.i32,
-               window: ti.i32) -> ti.i32:
+def repeats_in_ring(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, r: ti.i32, c: ti.i32,
+                    window: ti.i32, ring: ti.template()) -> ti.i32:
     """How often (r, c) occurs among the agent's last `window` positions p_{t-window+1..t}."""
-    ring = history.shape[2]
     count = 0
     for j in range(window):
         if t - j >= 0:
@@ -32,6 +31,43 @@ def repeats_at(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, r: ti.i3
             if history[e, a, slot, 0] == r and history[e, a, slot, 1] == c:
                 count += 1
     return count
+
+
+@ti.func
+def repeats_at(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, r: ti.i32, c: ti.i32,
+               window: ti.i32) -> ti.i32:
+    return repeats_in_ring(history, e, a, t, r, c, window, history.shape[2])
+
+
+@ti.func
+def move_env(maps: ti.template(), m: ti.i32, step: ti.template(), agent_pos: ti.template(), actions: ti.template(),
+             history: ti.template(), collided: ti.template(), repeating: ti.template(), e: ti.i32,
+             repeat_count: ti.i32, repeat_window: ti.i32, num_agents: ti.template(), ring: ti.template(),
+             height: ti.template(), width: ti.template()):
+    """Environment e's step of `move_agents`; the sizes may be compile-time constants or shape reads."""
+    t = step[e]
+    for a in range(num_agents):
+        hits = repeats_in_ring(history, e, a, t, agent_pos[e, a, 0], agent_pos[e, a, 1], repeat_window, ring)
+        repeating[e, a] = ti.u8(1) if hits >= repeat_count else ti.u8(0)
+    for a in range(num_agents):
+        d = action_delta(actions[e, a])
+        nr = agent_pos[e, a, 0] + d[0]
+        nc = agent_pos[e, a, 1] + d[1]
+        blocked = is_wall_hw(maps, m, nr, nc, height, width)
+        for b in range(num_agents):
+            if b != a and agent_pos[e, b, 0] == nr and agent_pos[e, b, 1] == nc:
+                blocked = 1
+        if blocked:
+            collided[e, a] = ti.u8(1)
+        else:
+            collided[e, a] = ti.u8(0)
+            agent_pos[e, a, 0] = nr
+            agent_pos[e, a, 1] = nc
+    step[e] = t + 1
+    slot = (t + 1) % ring
+    for a in range(num_agents):
+        history[e, a, slot, 0] = agent_pos[e, a, 0]
+        history[e, a, slot, 1] = agent_pos[e, a, 1]
 
 
 @ti.kernel
@@ -42,30 +78,8 @@ def move_agents(maps: U8_3, episode: I32_1, step: I32_1, agent_pos: I32_3, actio
     whose current cell repeats `repeat_count` times in their last `repeat_window` positions."""
     for e in range(agent_pos.shape[0]):
         m = map_of(episode[e], maps.shape[0])
-        t = step[e]
-        num_agents = agent_pos.shape[1]
-        for a in range(num_agents):
-            hits = repeats_at(history, e, a, t, agent_pos[e, a, 0], agent_pos[e, a, 1], repeat_window)
-            repeating[e, a] = ti.u8(1) if hits >= repeat_count else ti.u8(0)
-        for a in range(num_agents):
-            d = action_delta(actions[e, a])
-            nr = agent_pos[e, a, 0] + d[0]
-            nc = agent_pos[e, a, 1] + d[1]
-            blocked = is_wall(maps, m, nr, nc)
-            for b in range(num_agents):
-                if b != a and agent_pos[e, b, 0] == nr and agent_pos[e, b, 1] == nc:
-                    blocked = 1
-            if blocked:
-                collided[e, a] = ti.u8(1)
-            else:
-                collided[e, a] = ti.u8(0)
-                agent_pos[e, a, 0] = nr
-                agent_pos[e, a, 1] = nc
-        step[e] = t + 1
-        slot = (t + 1) % history.shape[2]
-        for a in range(num_agents):
-            history[e, a, slot, 0] = agent_pos[e, a, 0]
-            history[e, a, slot, 1] = agent_pos[e, a, 1]
+        move_env(maps, m, step, agent_pos, actions, history, collided, repeating, e, repeat_count, repeat_window,
+                 agent_pos.shape[1], history.shape[2], maps.shape[1], maps.shape[2])
 
 
 @ti.func

@@ -183,7 +183,8 @@ def plan_paths(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent
 @ti.func
 def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti.i32, dist: ti.template(),
                            queue: ti.template(), s0: ti.i32, s1: ti.i32, src: ti.i32, first: ti.i32, now: ti.i32,
-                           stale_steps: ti.i32) -> ti.i32:
+                           stale_steps: ti.i32, height: ti.template(), width: ti.template(),
+                           clean: ti.template()) -> ti.math.ivec2:
     """One BFS from `src` over known free cells that finds the repeat term's goal g (the reached cell of
     largest tau, the first in BFS order among ties) and, for every reached cell c, whether a shortest
     path from src to c can start with the step to the neighbour `first`.
@@ -191,11 +192,14 @@ def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti
     dist[s0, s1, c] = 2 * d(c) + f(c), -1 unreached: f(c) = 1 where some predecessor of c on a shortest
     path has f = 1, seeded f(first) = 1. Predecessors of c all lie one level nearer, so they are dequeued
     (and have passed f on) before c is. The search stops once a cell of the largest possible tau (age
-    stale_steps) is dequeued: no later cell can beat it, and ties go to the earlier one. Returns g."""
-    width = known.shape[2]
-    height = known.shape[1]
-    for i in range(height * width):
-        dist[s0, s1, i] = -1
+    stale_steps) is dequeued: no later cell can beat it, and ties go to the earlier one. Returns
+    (g, cells enqueued: queue[s0, s1, :tail]). With `clean` the row must be all -1 on entry (the
+    caller resets the enqueued cells after use), which saves clearing all H*W cells when the search
+    stops early; otherwise it is cleared here. With compile-time height and width the cell <-> (row,
+    col) divisions become multiplies."""
+    if ti.static(not clean):
+        for i in range(height * width):
+            dist[s0, s1, i] = -1
     dist[s0, s1, src] = 0
     queue[s0, s1, 0] = src
     head = 0
@@ -230,7 +234,32 @@ def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti
                         tail += 1
                     elif (dist[s0, s1, nxt] >> 1) == level:
                         dist[s0, s1, nxt] |= flag
-    return best
+    return ti.math.ivec2(best, tail)
+
+
+@ti.func
+def repeat_term_of(known: ti.template(), last_seen: ti.template(), now: ti.i32, agent_pos: ti.template(),
+                   history: ti.template(), dist: ti.template(), queue: ti.template(), e: ti.i32, a: ti.i32,
+                   stale_steps: ti.i32, toward: ti.i32, ring: ti.template(), height: ti.template(),
+                   width: ti.template(), clean: ti.template()) -> ti.i32:
+    """i_rep of agent (e, a), which is in the repeat condition (see `repeat_terms`). With `clean`, the
+    dist row is all -1 on entry and is left so (see `bfs_through_first_step`)."""
+    slot = (now - 1) % ring
+    before = history[e, a, slot, 0] * width + history[e, a, slot, 1]
+    after = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+    res = bfs_through_first_step(known, last_seen, e, dist, queue, e, a, before, after, now, stale_steps, height,
+                                 width, clean)
+    goal = res[0]
+    code = dist[e, a, goal]
+    if ti.static(clean):
+        for i in range(res[1]):
+            dist[e, a, queue[e, a, i]] = -1
+    p_before = code >> 1
+    p_after = p_before
+    if after != before:
+        p_after = p_before - 1 if (code & 1) else p_before + 1
+    closer = (p_after < p_before) if toward else (p_before < p_after)
+    return 1 if closer else -1
 
 
 @ti.kernel
@@ -243,22 +272,11 @@ def repeat_terms(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, h
     One BFS (bfs_through_first_step): the grid is bipartite, so for a move to a neighbour p_t+1 is
     p_t - 1 exactly where a shortest path to g can start with that step, and p_t + 1 elsewhere; an
     agent that did not move has p_t+1 = p_t."""
-    width = known.shape[2]
     for e, a in repeat_term:
         term = 0
         if repeating[e, a]:
-            now = step[e]
-            slot = (now - 1) % history.shape[2]
-            before = history[e, a, slot, 0] * width + history[e, a, slot, 1]
-            after = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-            goal = bfs_through_first_step(known, last_seen, e, dist, queue, e, a, before, after, now, stale_steps)
-            code = dist[e, a, goal]
-            p_before = code >> 1
-            p_after = p_before
-            if after != before:
-                p_after = p_before - 1 if (code & 1) else p_before + 1
-            closer = (p_after < p_before) if toward else (p_before < p_after)
-            term = 1 if closer else -1
+            term = repeat_term_of(known, last_seen, step[e], agent_pos, history, dist, queue, e, a, stale_steps,
+                                  toward, history.shape[2], known.shape[1], known.shape[2], False)
         repeat_term[e, a] = term
 
 

@@ -2,33 +2,39 @@
 import taichi as ti
 
 from .common import (FREE, I8_3, I32_1, I32_2, I32_3, NEIGHBOURS, STREAM_BETA_SPAWN, STREAM_TARGET_PLACE,
-                     STREAM_TARGET_WALK, U8_3, below, draw_u32, is_wall, map_of)
-from .visibility import visible
+                     STREAM_TARGET_WALK, U8_3, below, draw_u32, is_wall, is_wall_hw, map_of)
+from .visibility import visible, visible_hw
+
+
+@ti.func
+def walk_target(maps: ti.template(), m: ti.i32, target_pos: ti.template(), e: ti.i32, k: ti.i32, episode: ti.i32,
+                step: ti.i32, seed: ti.u32, height: ti.template(), width: ti.template()):
+    r = target_pos[e, k, 0]
+    c = target_pos[e, k, 1]
+    if r >= 0:
+        free = 0
+        for n in ti.static(range(4)):
+            free += 1 - is_wall_hw(maps, m, r + NEIGHBOURS[n][0], c + NEIGHBOURS[n][1], height, width)
+        pick = below(draw_u32(seed, episode, step, STREAM_TARGET_WALK, k, 0), 1 + free)
+        # pick 0 = stay, then the free neighbours in the order up, down, left, right
+        nr = r
+        nc = c
+        for n in ti.static(range(4)):
+            if pick > 0 and not is_wall_hw(maps, m, r + NEIGHBOURS[n][0], c + NEIGHBOURS[n][1], height, width):
+                pick -= 1
+                if pick == 0:
+                    nr = r + NEIGHBOURS[n][0]
+                    nc = c + NEIGHBOURS[n][1]
+        target_pos[e, k, 0] = nr
+        target_pos[e, k, 1] = nc
 
 
 @ti.kernel
 def walk_targets(maps: U8_3, episode: I32_1, step: I32_1, target_pos: I32_3, seed: ti.u32):
     """Each active target picks uniformly among {stay} and its free 4-neighbours."""
     for e, k in ti.ndrange(target_pos.shape[0], target_pos.shape[1]):
-        r = target_pos[e, k, 0]
-        c = target_pos[e, k, 1]
-        if r >= 0:
-            m = map_of(episode[e], maps.shape[0])
-            free = 0
-            for n in ti.static(range(4)):
-                free += 1 - is_wall(maps, m, r + NEIGHBOURS[n][0], c + NEIGHBOURS[n][1])
-            pick = below(draw_u32(seed, episode[e], step[e], STREAM_TARGET_WALK, k, 0), 1 + free)
-            # pick 0 = stay, then the free neighbours in the order up, down, left, right
-            nr = r
-            nc = c
-            for n in ti.static(range(4)):
-                if pick > 0 and not is_wall(maps, m, r + NEIGHBOURS[n][0], c + NEIGHBOURS[n][1]):
-                    pick -= 1
-                    if pick == 0:
-                        nr = r + NEIGHBOURS[n][0]
-                        nc = c + NEIGHBOURS[n][1]
-            target_pos[e, k, 0] = nr
-            target_pos[e, k, 1] = nc
+        walk_target(maps, map_of(episode[e], maps.shape[0]), target_pos, e, k, episode[e], step[e], seed,
+                    maps.shape[1], maps.shape[2])
 
 
 @ti.func
@@ -69,28 +75,57 @@ def place_targets_alpha(maps: ti.template(), agent_pos: ti.template(), target_po
 
 @ti.func
 def spawn_beta(maps: ti.template(), known: ti.template(), last_seen: ti.template(), target_pos: ti.template(),
-               e: ti.i32, m: ti.i32, episode: ti.i32, now: ti.i32, seed: ti.u32, min_explored: ti.i32):
+               e: ti.i32, m: ti.i32, episode: ti.i32, now: ti.i32, seed: ti.u32, min_explored: ti.i32,
+               height: ti.template(), width: ti.template(), num_targets: ti.template()):
     """Scenario beta: all K targets appear at once on free cells no agent sees now; the first
     `min_explored` of them on known free cells (fewer when none exists), the rest on any such cell."""
     hidden = 0
     hidden_known = 0
-    for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+    for r, c in ti.ndrange(height, width):
         if maps[m, r, c] == 0 and last_seen[e, r, c] != now:
             hidden += 1
             if known[e, r, c] == FREE:
                 hidden_known += 1
-    for k in range(target_pos.shape[1]):
+    for k in range(num_targets):
         on_known = k < min_explored and hidden_known > 0
         pool = hidden_known if on_known else hidden
         if pool > 0:
             pick = below(draw_u32(seed, episode, now, STREAM_BETA_SPAWN, k, 0), pool)
             seen = 0
-            for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+            for r, c in ti.ndrange(height, width):
                 if maps[m, r, c] == 0 and last_seen[e, r, c] != now and (not on_known or known[e, r, c] == FREE):
                     if seen == pick:
                         target_pos[e, k, 0] = r
                         target_pos[e, k, 1] = c
                     seen += 1
+
+
+@ti.func
+def detect_env(maps: ti.template(), m: ti.i32, known: ti.template(), last_seen: ti.template(), episode: ti.i32,
+               now: ti.i32, agent_pos: ti.template(), view_r: ti.template(), target_pos: ti.template(),
+               found: ti.template(), found_by: ti.template(), spawned: ti.template(), known_free: ti.template(),
+               free_count: ti.template(), e: ti.i32, seed: ti.u32, beta_spawn: ti.f32, min_explored: ti.i32,
+               num_agents: ti.template(), num_targets: ti.template(), height: ti.template(), width: ti.template()):
+    """Environment e's step of `detect_and_spawn`; the sizes may be compile-time constants or shape reads."""
+    for a in range(num_agents):
+        found_by[e, a] = 0
+    for k in range(num_targets):
+        r = target_pos[e, k, 0]
+        c = target_pos[e, k, 1]
+        if r >= 0:
+            seen = 0
+            for a in range(num_agents):
+                if visible_hw(maps, m, agent_pos[e, a, 0], agent_pos[e, a, 1], r, c, view_r[e, a], height, width):
+                    found_by[e, a] += 1
+                    seen = 1
+            if seen:
+                target_pos[e, k, 0] = -1
+                target_pos[e, k, 1] = -1
+                found[e] += 1
+    if spawned[e] == 0 and ti.cast(known_free[e], ti.f32) >= beta_spawn * ti.cast(free_count[m], ti.f32):
+        spawn_beta(maps, known, last_seen, target_pos, e, m, episode, now, seed, min_explored, height, width,
+                   num_targets)
+        spawned[e] = 1
 
 
 @ti.kernel
@@ -100,22 +135,6 @@ def detect_and_spawn(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, 
     """Every active target on a cell some agent sees is found and removed (each agent that sees
     it is credited); then, in beta, targets spawn once enough of the map is known."""
     for e in range(agent_pos.shape[0]):
-        m = map_of(episode[e], maps.shape[0])
-        for a in range(agent_pos.shape[1]):
-            found_by[e, a] = 0
-        for k in range(target_pos.shape[1]):
-            r = target_pos[e, k, 0]
-            c = target_pos[e, k, 1]
-            if r >= 0:
-                seen = 0
-                for a in range(agent_pos.shape[1]):
-                    if visible(maps, m, agent_pos[e, a, 0], agent_pos[e, a, 1], r, c, view_r[e, a]):
-                        found_by[e, a] += 1
-                        seen = 1
-                if seen:
-                    target_pos[e, k, 0] = -1
-                    target_pos[e, k, 1] = -1
-                    found[e] += 1
-        if spawned[e] == 0 and ti.cast(known_free[e], ti.f32) >= beta_spawn * ti.cast(free_count[m], ti.f32):
-            spawn_beta(maps, known, last_seen, target_pos, e, m, episode[e], step[e], seed, min_explored)
-            spawned[e] = 1
+        detect_env(maps, map_of(episode[e], maps.shape[0]), known, last_seen, episode[e], step[e], agent_pos, view_r,
+                   target_pos, found, found_by, spawned, known_free, free_count, e, seed, beta_spawn, min_explored,
+                   agent_pos.shape[1], target_pos.shape[1], maps.shape[1], maps.shape[2])

@@ -5,6 +5,22 @@ from .common import I8_3, I32_1, I32_2, I32_3, U8_1, U8_3, UNKNOWN, map_of
 from .visibility import D_COL, D_ROW
 
 
+@ti.func
+def refresh_env(maps: ti.template(), m: ti.i32, known: ti.template(), last_seen: ti.template(), now: ti.i32,
+                agent_pos: ti.template(), disc: ti.template(), sight: ti.template(), known_free: ti.template(),
+                e: ti.i32, num_agents: ti.template(), num_disc: ti.template()):
+    """Environment e's part of `refresh_known`; the sizes may be compile-time constants or shape reads."""
+    for a in range(num_agents):
+        for p in range(num_disc):
+            if sight[e, a, p]:
+                cr = agent_pos[e, a, 0] + disc[p, D_ROW]
+                cc = agent_pos[e, a, 1] + disc[p, D_COL]
+                if known[e, cr, cc] == UNKNOWN and maps[m, cr, cc] == 0:
+                    known_free[e] += 1
+                known[e, cr, cc] = ti.cast(maps[m, cr, cc], ti.i8)
+                last_seen[e, cr, cc] = now
+
+
 @ti.kernel
 def refresh_known(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, step: I32_1, agent_pos: I32_3,
                   disc: I32_2, sight: U8_3, known_free: I32_1, mask: U8_1):
@@ -12,22 +28,19 @@ def refresh_known(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, ste
     (free or wall) and gets last_seen = now."""
     for e in range(agent_pos.shape[0]):
         if mask[e]:
-            m = map_of(episode[e], maps.shape[0])
-            now = step[e]
-            for a in range(agent_pos.shape[1]):
-                for p in range(disc.shape[0]):
-                    if sight[e, a, p]:
-                        cr = agent_pos[e, a, 0] + disc[p, D_ROW]
-                        cc = agent_pos[e, a, 1] + disc[p, D_COL]
-                        if known[e, cr, cc] == UNKNOWN and maps[m, cr, cc] == 0:
-                            known_free[e] += 1
-                        known[e, cr, cc] = ti.cast(maps[m, cr, cc], ti.i8)
-                        last_seen[e, cr, cc] = now
+            refresh_env(maps, map_of(episode[e], maps.shape[0]), known, last_seen, step[e], agent_pos, disc, sight,
+                        known_free, e, agent_pos.shape[1], disc.shape[0])
 
 
 @ti.func
 def clear_env(known: ti.template(), last_seen: ti.template(), e: ti.i32):
     """Forget environment e's known map at an episode start."""
-    for r, c in ti.ndrange(known.shape[1], known.shape[2]):
+    clear_env_hw(known, last_seen, e, known.shape[1], known.shape[2])
+
+
+@ti.func
+def clear_env_hw(known: ti.template(), last_seen: ti.template(), e: ti.i32, height: ti.template(),
+                 width: ti.template()):
+    for r, c in ti.ndrange(height, width):
         known[e, r, c] = ti.i8(UNKNOWN)
         last_seen[e, r, c] = -1
