@@ -7,6 +7,12 @@ reward, the auto-reset of finished environments and the observation. Nothing is
 copied between host and device per step and no Python loop runs over environments,
 agents, targets or cells.
 
+By default (`fused`) a step is one launch of `kernels/step.step_envs`, compiled once per
+configuration (sizes as compile-time constants), its tensor arguments bound once, and the
+auto-reset masked on the device: no value is read back to the host to decide it. `fused=False`
+runs the separate kernels of each rule with a `done.any()` read per step, as before: the
+reference the fused step is tested against, bit for bit.
+
 The tensors that `reset` and `step` return are the environment's own buffers,
 overwritten by the next step: copy what must outlive it.
 """
@@ -19,6 +25,7 @@ import torch
 
 from kernels import episode as episode_kernels
 from kernels import movement, observation, paths, reward, targets, timestamps, visibility
+from kernels import step as step_kernels
 
 from .config import Config
 from .runtime import init_taichi
@@ -60,9 +67,19 @@ def _pad_maps(walls: np.ndarray, size: int, source: str) -> np.ndarray:
 class SearchEnv:
     """Batched search-and-rescue world of SPEC 1-3 behind the interface of SPEC 8."""
 
+    # step with kernels.step.step_envs (one launch, compile-time sizes, reset masked on the device);
+    # False runs the separate kernels of each rule, as before (the reference for tests and benchmarks).
+    # A subclass that overrides _start (to hold finished episodes, e.g. rendering's and PettingZoo's)
+    # gets the separate kernels: the fused step restarts episodes without calling _start.
+    fused = True
+
     def __init__(self, cfg: Config, maps, num_envs: int, seed: int | None = None, device: str | None = None,
-                 keep_final_obs: bool = True, history_len: int | None = None):
+                 keep_final_obs: bool = True, history_len: int | None = None, fused: bool | None = None):
         self.cfg = cfg
+        if fused is not None:
+            self.fused = bool(fused)
+        if type(self)._start is not SearchEnv._start:
+            self.fused = False
         env = cfg.env
         if not isinstance(num_envs, int) or num_envs < 1:
             raise EnvError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -130,18 +147,22 @@ class SearchEnv:
         self.reward = torch.zeros((E, N), dtype=torch.float32, device=dev)
         self.obs = torch.zeros((E, N, S, S), dtype=torch.float32, device=dev)
         self.final_obs = torch.zeros_like(self.obs) if keep_final_obs else None
-        self.done = torch.zeros(E, dtype=torch.uint8, device=dev)
+        # done, success and truncated of the last step as rows of one tensor: the fused step returns
+        # them as bools with one conversion
+        self._flags = torch.zeros((3, E), dtype=torch.uint8, device=dev)
+        self.done, self._success, self._truncated = self._flags
         self.all_envs = torch.ones(E, dtype=torch.uint8, device=dev)
         self.next_episode = torch.zeros(1, dtype=torch.int64, device=dev)
         # BFS scratch: one distance row and one queue row per (env, agent)
         self.bfs_dist = torch.zeros((E, N, S * S), **i32)
         self.bfs_queue = torch.zeros((E, N, S * S), **i32)
         # what a finished episode reports
-        self._ep_steps = torch.zeros(E, **i32)
-        self._ep_found = torch.zeros(E, **i32)
-        self._ep_index = torch.zeros(E, **i32)
+        self._ep_stats = torch.zeros((3, E), **i32)
+        self._ep_steps, self._ep_found, self._ep_index = self._ep_stats
         self.limit_lo = self.limit_hi = env.max_steps
         self._started = False
+        if self.fused:
+            self._bind_fused()
 
     # ------------------------------------------------------------------ public API
     def set_step_limits(self, lo: int, hi: int) -> None:
@@ -170,6 +191,12 @@ class SearchEnv:
         if not self._started:
             raise EnvError("call reset() before step()")
         actions = self._check_actions(actions)
+        if self.fused:
+            self._step_fused(actions)
+            done, success, truncated = self._flags.bool()   # new tensors: callers may keep them (TorchRL does)
+            info = StepInfo(self._ep_steps, self._ep_found, success, truncated, self.collided.bool(), self.final_obs,
+                            self._ep_index)
+            return self.obs, self.reward, done, info
         cfg, rcfg = self.cfg.env, self.cfg.reward
         # (1) agents move in index order
         movement.move_agents(self.maps, self.episode, self.step_count, self.agent_pos, actions, self.history,
@@ -248,7 +275,7 @@ class SearchEnv:
             raise EnvError(f"actions are on {actions.device}, the environment on {self.device}")
         if actions.dtype != torch.int32:
             actions = actions.to(torch.int32)
-        if self.device.type == "cpu" and bool(((actions < 0) | (actions > 3)).any()):
+        if self.device.type == "cpu" and not 0 <= int(actions.min()) <= int(actions.max()) <= 3:
             bad = actions[(actions < 0) | (actions > 3)][0].item()
             raise EnvError(f"actions must be in 0..3 (up, down, left, right), got {bad}")
         return actions.contiguous()
@@ -274,7 +301,49 @@ class SearchEnv:
         self._build_obs()
         return self.obs
 
+    def _bind_fused(self, cuda_layout: bool | None = None) -> None:
+        """The tensor arguments of the fused step, bound once: they are the env's own buffers, updated
+        in place (load_env_state copies into them too), so only the actions change between calls.
+        cuda_layout (default: on CUDA) picks the kernels' CUDA loop structure; tests run it on the CPU."""
+        E, N, S = self.num_envs, self.num_agents, self.map_size
+        # obs as int64 float pairs (kernels/observation.write_observation); unread for an odd H*W
+        obs64 = (self.obs.view(-1).view(torch.int64) if S * S % 2 == 0
+                 else torch.zeros(1, dtype=torch.int64, device=self.device))
+        final = self.final_obs if self.final_obs is not None else self.obs
+        # the repeat term's search rows, all -1 between steps (each search resets the cells it touched)
+        self._repeat_dist = torch.full((E, N, S * S), -1, dtype=torch.int32, device=self.device)
+        flat = (self.known.view(-1), self.last_seen.view(-1))
+        stale = self.cfg.env.stale_steps
+        self._value_table = torch.zeros(stale + 4, dtype=torch.float32, device=self.device)
+        observation.value_table(self._value_table, stale)
+        self._fused_before = (self.maps, self.map_start, self.free_count, self.radius_choices, self.disc, self.known,
+                              self.last_seen, *flat, self.episode, self.step_count, self.found, self.spawned,
+                              self.step_limit, self.known_free, self.agent_pos, self.history, self.target_pos)
+        self._fused_after = (self.view_r, self.sight, self.collided, self.repeating, self.new_cells, self.freshness,
+                             self.found_by, self.repeat_term, self.reward, self._repeat_dist, self.bfs_queue,
+                             self._flags, self._ep_stats, self.next_episode, self.obs.view(-1), obs64, final.view(-1),
+                             self._value_table)
+        cuda = self.device.type == "cuda" if cuda_layout is None else bool(cuda_layout)
+        # compile-time sizes and switches: one compiled step per configuration
+        self._fused_static = (N, self.num_targets, S, S, self.history.shape[2], len(self.disc), self.alpha,
+                              self.collision_reset, self.final_obs is not None, not cuda, cuda)
+        self._obs_args = (*flat, self._value_table, self.step_count, self.agent_pos, self.history, self.obs.view(-1),
+                          obs64)
+        self._obs_static = (N, S, S, self.history.shape[2], cuda)
+
+    def _step_fused(self, actions: torch.Tensor) -> None:
+        cfg, rcfg = self.cfg.env, self.cfg.reward
+        step_kernels.step_envs(*self._fused_before, actions, *self._fused_after,
+                               self.seed, cfg.stale_steps, rcfg.repeat_count, rcfg.repeat_window,
+                               int(rcfg.repeat_sign == "toward"), float(cfg.beta_spawn), cfg.beta_min_explored,
+                               float(cfg.start_radius), cfg.target_exclusion_radius, self.limit_lo, self.limit_hi,
+                               rcfg.explore_scale, rcfg.explore_weight, rcfg.collision_weight, rcfg.repeat_weight,
+                               rcfg.find_reward, rcfg.view_weight, rcfg.view_offset, *self._fused_static)
+
     def _build_obs(self) -> None:
+        if self.fused:
+            observation.build_observation_static(*self._obs_args, self.cfg.env.stale_steps, *self._obs_static)
+            return
         observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
                                       self.agent_pos, self.history, self.obs.view(-1), self.all_envs,
                                       self.cfg.env.stale_steps, self.map_size, self.map_size, True)

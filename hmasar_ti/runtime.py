@@ -37,8 +37,9 @@ def resolve_device(device: str | torch.device) -> torch.device:
     raise DeviceError(f"device {name!r} is not one of auto, cpu, cuda")
 
 
-def init_taichi(device: str | torch.device = "auto") -> torch.device:
-    """Initialise Taichi for `device` (once) and return the torch device to put tensors on."""
+def init_taichi(device: str | torch.device = "auto", kernel_profiler: bool = False) -> torch.device:
+    """Initialise Taichi for `device` (once) and return the torch device to put tensors on.
+    `kernel_profiler` (benchmarks) records the time of every offloaded task; it counts only at the first call."""
     import taichi as ti
 
     tdev = resolve_device(device)
@@ -51,7 +52,7 @@ def init_taichi(device: str | torch.device = "auto") -> torch.device:
     cache = os.environ.get("TI_OFFLINE_CACHE_FILE_PATH", str(REPO_ROOT / ".ti_cache"))
     arch = ti.cuda if arch_name == "cuda" else ti.cpu
     ti.init(arch=arch, offline_cache=True, offline_cache_file_path=cache,
-            default_ip=ti.i32, default_fp=ti.f32, log_level=ti.WARN)
+            default_ip=ti.i32, default_fp=ti.f32, log_level=ti.WARN, kernel_profiler=kernel_profiler)
     got = ti.lang.impl.current_cfg().arch
     if got != arch:
         raise DeviceError(f"Taichi was asked for {arch_name} but started on {got}; refusing to fall back silently")

@@ -46,8 +46,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 _ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs"}
 # scratch the next step overwrites before it reads it (the BFS work arrays; final_obs is read only where an
 # episode ended in that step) and the observation, a function of the rest that a resume rebuilds: kept out
-# of resume states, which are then small enough to commit
-_ENV_SCRATCH = {"bfs_dist", "bfs_queue", "final_obs", "obs"}
+# of resume states, which are then small enough to commit; the packs whose rows are saved under their own
+# names (_flags holds done, _ep_stats the _ep_* rows) and the fused step's scratch are left out as well
+_ENV_SCRATCH = {"bfs_dist", "bfs_queue", "final_obs", "obs",
+                "_flags", "_success", "_truncated", "_ep_stats", "_repeat_dist", "_value_table"}
 
 METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo", "t_hi", "episodes",
                  "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",

@@ -16,41 +16,108 @@ OTHER_MARK = 5.5
 I8_FLAT = ti.types.ndarray(dtype=ti.i8, ndim=1)
 I32_FLAT = ti.types.ndarray(dtype=ti.i32, ndim=1)
 F32_FLAT = ti.types.ndarray(dtype=ti.f32, ndim=1)
+I64_FLAT = ti.types.ndarray(dtype=ti.i64, ndim=1)
 
 
 @ti.func
-def trail_cell(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti.i32) -> ti.math.ivec2:
+def cell_value(k: ti.i8, seen_at: ti.i32, now: ti.i32, inv_stale: ti.f32) -> ti.f32:
+    age = ti.cast(now - seen_at, ti.f32)
+    return ti.select(k == WALL, WALL_VALUE, ti.select(k == FREE, TAU_MAX * ti.min(1.0, age * inv_stale),
+                                                      UNKNOWN_VALUE))
+
+
+@ti.kernel
+def value_table(table: F32_FLAT, stale_steps: ti.i32):
+    """table[i] = cell_value of a free cell of age i for i = 0..stale_steps + 1 (every older one shows the
+    last), then the unknown and the wall values: the chunked observation looks cells up here instead
+    of computing them (one load instead of a conversion, two multiplies and a min per cell)."""
+    inv_stale = 1.0 / stale_steps
+    for i in range(stale_steps + 2):
+        table[i] = cell_value(ti.i8(FREE), 0, i, inv_stale)
+    table[stale_steps + 2] = UNKNOWN_VALUE
+    table[stale_steps + 3] = WALL_VALUE
+
+
+@ti.func
+def table_value(table: ti.template(), k: ti.i8, seen_at: ti.i32, now: ti.i32, stale_steps: ti.i32) -> ti.f32:
+    """cell_value through `value_table`: ages past stale_steps + 1 give 0.3 * 1.0 like every age from there."""
+    i = ti.select(k == FREE, ti.min(now - seen_at, stale_steps + 1), ti.select(k == WALL, stale_steps + 3,
+                                                                                stale_steps + 2))
+    return table[i]
+
+
+@ti.func
+def trail_ring(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti.i32,
+               ring: ti.template()) -> ti.math.ivec2:
     """Position `back` steps ago; before the agent has it, its start cell."""
-    slot = ti.max(t - back, 0) % history.shape[2]
+    slot = ti.max(t - back, 0) % ring
     return ti.math.ivec2(history[e, a, slot, 0], history[e, a, slot, 1])
 
 
 @ti.func
+def trail_cell(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti.i32) -> ti.math.ivec2:
+    return trail_ring(history, e, a, t, back, history.shape[2])
+
+
+@ti.func
 def write_row(obs: ti.template(), known: ti.template(), last_seen: ti.template(), e: ti.i32, r: ti.i32, now: ti.i32,
-              inv_stale: ti.f32, num_agents: ti.i32, height: ti.i32, width: ti.i32):
+              inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(), width: ti.template()):
     """One map row of every agent's observation: the team map is the same for all of them."""
     cells = height * width
     src = e * cells + r * width
     dst = e * num_agents * cells + r * width
     for c in range(width):
-        k = known[src + c]
-        age = ti.cast(now - last_seen[src + c], ti.f32)
-        v = ti.select(k == WALL, WALL_VALUE, ti.select(k == FREE, TAU_MAX * ti.min(1.0, age * inv_stale),
-                                                       UNKNOWN_VALUE))
+        v = cell_value(known[src + c], last_seen[src + c], now, inv_stale)
         for a in range(num_agents):
             obs[dst + a * cells + c] = v
+
+
+CELL_CHUNK = 32   # cells one thread computes before it stores them (unrolled at compile time)
+
+
+def cell_chunk(cells: int) -> int:
+    """The largest even divisor of `cells` up to CELL_CHUNK (0 if none)."""
+    return max([d for d in range(2, min(cells, CELL_CHUNK) + 1, 2) if cells % d == 0] or [0])
+
+
+
+
+@ti.func
+def write_chunk(obs64: ti.template(), known: ti.template(), last_seen: ti.template(), table: ti.template(), e: ti.i32,
+                q: ti.i32, now: ti.i32, stale_steps: ti.i32, num_agents: ti.template(), cells: ti.template(),
+                chunk: ti.template()):
+    """Cells chunk*q .. chunk*(q+1)-1 of environment e's team map into every agent's observation.
+
+    The values are computed first, unrolled into registers: no store intervenes, so the inputs'
+    data pointers are loaded once and LLVM can vectorise the arithmetic. Then they are stored as
+    int64 pairs: Taichi 1.7's CPU code reloads an ndarray's data pointer before every store, so
+    halving the stores matters more than their width."""
+    src = e * cells + q * chunk
+    bits = ti.Vector([ti.u32(0)] * chunk, dt=ti.u32)
+    for i in ti.static(range(chunk)):
+        bits[i] = ti.bit_cast(table_value(table, known[src + i], last_seen[src + i], now, stale_steps), ti.u32)
+    for a in range(num_agents):
+        dst = ((e * num_agents + a) * cells + q * chunk) // 2
+        for j in ti.static(range(chunk // 2)):
+            obs64[dst + j] = ti.cast(ti.cast(bits[2 * j], ti.u64) | (ti.cast(bits[2 * j + 1], ti.u64) << ti.u64(32)),
+                                     ti.i64)
 
 
 @ti.func
 def write_marks(obs: ti.template(), history: ti.template(), agent_pos: ti.template(), e: ti.i32, t: ti.i32,
                 height: ti.i32, width: ti.i32):
-    num_agents = agent_pos.shape[1]
+    write_marks_n(obs, history, agent_pos, e, t, agent_pos.shape[1], history.shape[2], height, width)
+
+
+@ti.func
+def write_marks_n(obs: ti.template(), history: ti.template(), agent_pos: ti.template(), e: ti.i32, t: ti.i32,
+                  num_agents: ti.template(), ring: ti.template(), height: ti.template(), width: ti.template()):
     cells = height * width
     for a in range(num_agents):
         base = (e * num_agents + a) * cells
         # lowest value first so that where marks overlap the highest one stays
         for back in ti.static(range(2, -1, -1)):
-            cell = trail_cell(history, e, a, t, back)
+            cell = trail_ring(history, e, a, t, back, ring)
             if ti.static(back == 0):
                 cell = ti.math.ivec2(agent_pos[e, a, 0], agent_pos[e, a, 1])
             obs[base + cell[0] * width + cell[1]] = SELF_MARKS[back]
@@ -78,3 +145,65 @@ def build_observation(known: I8_FLAT, last_seen: I32_FLAT, step: I32_1, agent_po
                 for r in range(height):
                     write_row(obs, known, last_seen, e, r, step[e], inv_stale, num_agents, height, width)
                 write_marks(obs, history, agent_pos, e, step[e], height, width)
+
+
+@ti.func
+def write_cell(obs: ti.template(), known: ti.template(), last_seen: ti.template(), step: ti.template(), i: ti.i32,
+               inv_stale: ti.f32, num_agents: ti.template(), cells: ti.template()):
+    """Flat observation element i from the team map: one thread per element, so that on CUDA a
+    warp's stores land in consecutive addresses."""
+    e = i // (num_agents * cells)
+    c = i % cells
+    obs[i] = cell_value(known[e * cells + c], last_seen[e * cells + c], step[e], inv_stale)
+
+
+@ti.func
+def write_env_observation(obs: ti.template(), obs64: ti.template(), known: ti.template(), last_seen: ti.template(),
+                          table: ti.template(), step: ti.template(), agent_pos: ti.template(), history: ti.template(),
+                          e: ti.i32, stale_steps: ti.i32, inv_stale: ti.f32, num_agents: ti.template(),
+                          height: ti.template(), width: ti.template(), ring: ti.template()):
+    """Environment e's observation in one thread (CPU): for an even H*W in chunks of cells stored as
+    float pairs through obs64 (obs viewed as int64), else row by row; then the position marks."""
+    cells = ti.static(height * width)
+    if ti.static(cells % 2 == 0):
+        chunk = ti.static(cell_chunk(cells))
+        for q in range(cells // chunk):
+            write_chunk(obs64, known, last_seen, table, e, q, step[e], stale_steps, num_agents, cells, chunk)
+    else:
+        for r in range(height):
+            write_row(obs, known, last_seen, e, r, step[e], inv_stale, num_agents, height, width)
+    write_marks_n(obs, history, agent_pos, e, step[e], num_agents, ring, height, width)
+
+
+@ti.func
+def write_observation(obs: ti.template(), obs64: ti.template(), known: ti.template(), last_seen: ti.template(),
+                      table: ti.template(), step: ti.template(), agent_pos: ti.template(), history: ti.template(),
+                      stale_steps: ti.i32, inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(),
+                      width: ti.template(), ring: ti.template(), cell_threads: ti.template()):
+    """Every environment's observation (parallel loops: call it at a kernel's outermost scope).
+
+    `cell_threads` (CUDA): one thread per element, so that a warp's stores are consecutive, then
+    the marks. Otherwise one thread per environment (`write_env_observation`): one parallel loop,
+    so one wait for the slowest thread, which on a busy CPU is the cost of a loop."""
+    if ti.static(cell_threads):
+        for i in range(step.shape[0] * num_agents * height * width):
+            write_cell(obs, known, last_seen, step, i, inv_stale, num_agents, height * width)
+        for e in range(step.shape[0]):
+            write_marks_n(obs, history, agent_pos, e, step[e], num_agents, ring, height, width)
+    else:
+        for e in range(step.shape[0]):
+            write_env_observation(obs, obs64, known, last_seen, table, step, agent_pos, history, e, stale_steps,
+                                  inv_stale, num_agents, height, width, ring)
+
+
+@ti.kernel
+def build_observation_static(known: I8_FLAT, last_seen: I32_FLAT, table: F32_FLAT, step: I32_1, agent_pos: I32_3,
+                             history: I32_4, obs: F32_FLAT, obs64: I64_FLAT, stale_steps: ti.i32,
+                             num_agents: ti.template(),
+                             height: ti.template(), width: ti.template(), ring: ti.template(),
+                             cell_threads: ti.template()):
+    """`build_observation` of every environment, compiled for one (agents, height, width, ring):
+    constant sizes give constant strides and loop bounds. obs64 is obs viewed as int64 (for an odd
+    number of elements, any int64 array: it is not read then), table the `value_table` of stale_steps."""
+    write_observation(obs, obs64, known, last_seen, table, step, agent_pos, history, stale_steps, 1.0 / stale_steps,
+                      num_agents, height, width, ring, cell_threads)
