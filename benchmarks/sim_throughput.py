@@ -1,14 +1,27 @@
 """Agent-steps per second of a full SearchEnv.step (observation and reward included, random
 actions) against the memory-write bound: the time to write the same observation bytes into a
-preallocated tensor. Prints a markdown table; run: python benchmarks/sim_throughput.py"""
+preallocated tensor. The fused step (kernels/step.py, the default) and the separate kernels it
+replaced (SearchEnv(fused=False)) run side by side in one process, their timed repeats interleaved,
+so their ratio is measured under the same load. Prints markdown tables; run:
+
+    python benchmarks/sim_throughput.py [--envs 64,256,1024,4096] [--repeats 7] [--no-old]
+
+The bound is the faster of torch's `fill_` with the current thread count and with one thread (on a
+box whose cores other jobs keep busy, a two-thread fill can be several times slower than one
+thread). The per-task breakdown comes from Taichi's kernel profiler (every offloaded loop of a
+kernel is a task); "rest" is the step's wall time outside the tasks: Python, argument passing,
+torch ops.
+"""
 from __future__ import annotations
 
 import argparse
 import os
 import platform
+import re
 import statistics
 import sys
 import time
+from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,122 +32,150 @@ import torch  # noqa: E402
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
+from hmasar_ti.runtime import init_taichi  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+# the offloaded tasks of kernels/step.step_envs in its CPU layout, by task index
+STEP_TASKS = {1: "rules of SPEC 1, one thread per environment", 2: "next episode indices (serial)",
+              3: "masked auto-reset and observation, one thread per environment"}
 
 
-def median_time(fn, repeats: int, inner: int, sync) -> float:
-    times = []
-    for _ in range(repeats):
-        sync()
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        sync()
-        times.append((time.perf_counter() - t0) / inner)
-    return statistics.median(times)
+def random_pool(env, num_agents: int) -> list:
+    gen = torch.Generator().manual_seed(0)
+    return [torch.randint(0, 4, (env.num_envs, num_agents), generator=gen, dtype=torch.int32).to(env.device)
+            for _ in range(16)]
 
 
-def random_stepper(env, num_agents: int):
-    """A function that steps `env` with one of 16 pre-drawn random action tensors, in turn."""
-    pool = [torch.randint(0, 4, (env.num_envs, num_agents), device=env.device, dtype=torch.int32) for _ in range(16)]
+def stepper(env, pool):
     counter = [0]
 
     def one_step():
         counter[0] += 1
-        env.step(pool[counter[0] % 16])
-    return one_step, pool
+        env.step(pool[counter[0] % len(pool)])
+    return one_step
 
 
-def kernel_breakdown(env, pool, steps: int, sync) -> list[tuple[str, float, int]]:
-    """Wall time per Taichi kernel inside `steps` env steps (ms per step, calls per step), found by
-    wrapping the kernels that env.step looks up on the kernel modules; the rest is Python and torch."""
-    from collections import defaultdict
+def interleaved_medians(fns: dict, repeats: int, inner: int, sync) -> dict:
+    """Median seconds per call of each function, their timed repeats interleaved (same load for all)."""
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            sync()
+            t0 = time.perf_counter()
+            for _ in range(inner):
+                fn()
+            sync()
+            times[k].append((time.perf_counter() - t0) / inner)
+    return {k: statistics.median(v) for k, v in times.items()}
 
-    from kernels import episode, movement, observation, paths, reward, targets, timestamps, visibility
 
+def task_breakdown(env, pool, steps: int, sync) -> list[tuple[str, float]]:
+    """(task, ms per step) from Taichi's kernel profiler over `steps` steps, then rest and whole."""
+    import taichi as ti
+    from taichi.lang import impl
+
+    one_step = stepper(env, pool)
+    sync()
+    ti.sync()
+    ti.profiler.clear_kernel_profiler_info()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        one_step()
+    sync()
+    ti.sync()
+    whole = time.perf_counter() - t0
     totals: dict = defaultdict(float)
-    calls: dict = defaultdict(int)
-    patched = []
-    for mod in (episode, movement, observation, paths, reward, targets, timestamps, visibility):
-        for name in dir(mod):
-            fn = getattr(mod, name)
-            if callable(fn) and hasattr(fn, "_primal"):
-                def timed(*args, _fn=fn, _name=f"{mod.__name__.split('.')[-1]}.{name}"):
-                    sync()
-                    t0 = time.perf_counter()
-                    _fn(*args)
-                    sync()
-                    totals[_name] += time.perf_counter() - t0
-                    calls[_name] += 1
-                setattr(mod, name, timed)
-                patched.append((mod, name, fn))
-    try:
-        sync()
-        t0 = time.perf_counter()
-        for i in range(steps):
-            env.step(pool[i % len(pool)])
-        sync()
-        whole = time.perf_counter() - t0
-    finally:
-        for mod, name, fn in patched:
-            setattr(mod, name, fn)
-    rows = sorted(((k, v / steps * 1e3, calls[k] / steps) for k, v in totals.items()), key=lambda r: -r[1])
-    rows.append(("rest (Python, torch ops)", (whole - sum(totals.values())) / steps * 1e3, 0))
-    rows.append(("whole step", whole / steps * 1e3, 0))
+    for rec in impl.get_runtime().prog.get_kernel_profiler_records():
+        m = re.match(r"(.+)_c\d+_\d+_kernel_(\d+)_(\w+)$", rec.name)
+        name = rec.name
+        if m:
+            kernel, index = m.group(1), int(m.group(2))
+            name = f"{kernel} task {index}"
+            if kernel == "step_envs" and index in STEP_TASKS:
+                name += f": {STEP_TASKS[index]}"
+        totals[name] += rec.kernel_time / 1e3
+    rows = sorted(((k, v / steps * 1e3) for k, v in totals.items() if v / steps > 5e-6), key=lambda r: -r[1])
+    rows.append(("rest (Python, arguments, torch ops)", (whole - sum(totals.values())) / steps * 1e3))
+    rows.append(("whole step", whole / steps * 1e3))
     return rows
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", default="64,256,1024,4096")
     parser.add_argument("--agents", type=int, default=2)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--steps", type=int, default=20, help="steps per timed repeat")
     parser.add_argument("--scenario", default="alpha")
-    parser.add_argument("--breakdown", type=int, default=1024, help="E of the per-kernel breakdown (0: none)")
+    parser.add_argument("--breakdown", type=int, default=1024, help="E of the per-task breakdown (0: none)")
+    parser.add_argument("--no-old", action="store_true", help="time the fused step only")
     args = parser.parse_args()
 
+    init_taichi(args.device, kernel_profiler=bool(args.breakdown))
     source = str(SHARED) if SHARED.is_file() else "generated:512:0"
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", f"env.scenario={args.scenario}"])
     maps = load_maps(source)
+    paths = {"new": True} if args.no_old else {"old": False, "new": True}
     print(f"# sim_throughput: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"torch threads {torch.get_num_threads()}, device {args.device}, maps {Path(source).name}, "
-          f"{args.agents} agents, scenario {args.scenario}")
-    print("| E | step ms | agent-steps/s | obs MB | write-bound ms | step / bound |")
-    print("|---|---|---|---|---|---|")
-    breakdown = None
+          f"load average {os.getloadavg()[0]:.1f}, torch threads {torch.get_num_threads()}, device {args.device}, "
+          f"maps {Path(source).name}, {args.agents} agents, scenario {args.scenario}, median of {args.repeats} "
+          f"interleaved repeats of {args.steps} steps")
+    head = "| E | " + " | ".join(f"{p} step ms" for p in paths)
+    head += " | speed-up |" if len(paths) == 2 else " |"
+    head += " agent-steps/s (new) | obs MB | write bound ms (threads / 1 thread) | " + \
+        " | ".join(f"{p} / bound" for p in paths) + " |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    breakdowns = {}
+    threads = torch.get_num_threads()
     for num_envs in [int(x) for x in args.envs.split(",")]:
-        env = SearchEnv(cfg, maps, num_envs, seed=0)
-        env.reset()
-        dev = env.device
+        envs = {p: SearchEnv(cfg, maps, num_envs, seed=0, fused=f) for p, f in paths.items()}
+        dev = next(iter(envs.values())).device
         sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
-        one_step, pool = random_stepper(env, args.agents)
-        for _ in range(10):
-            one_step()
-        step_s = median_time(one_step, args.repeats, args.steps, sync)
-        target = torch.empty_like(env.obs)
+        fns = {}
+        for p, env in envs.items():
+            env.reset()
+            pool = random_pool(env, args.agents)
+            fns[p] = stepper(env, pool)
+            for _ in range(10):
+                fns[p]()
+        step_s = interleaved_medians(fns, args.repeats, args.steps, sync)
+        target = torch.empty_like(next(iter(envs.values())).obs)
         value = [0.0]
 
         def write():
             value[0] += 1.0
             target.fill_(value[0])
 
-        write()
-        bound_s = median_time(write, args.repeats, max(args.steps, 50), sync)  # short: more reps
-        mb = env.obs.numel() * 4 / 1e6
-        print(f"| {num_envs} | {step_s * 1e3:.2f} | {num_envs * args.agents / step_s:,.0f} | {mb:.1f} | "
-              f"{bound_s * 1e3:.2f} | {bound_s / step_s:.1%} |", flush=True)
-        if num_envs == args.breakdown:
-            breakdown = kernel_breakdown(env, pool, args.repeats * args.steps, sync)
-        env = target = None  # free this size before the next
+        def write_one_thread():
+            torch.set_num_threads(1)
+            write()
+            torch.set_num_threads(threads)
 
-    if breakdown:
-        print(f"\n| kernel (E = {args.breakdown}) | ms per step | launches per step |")
-        print("|---|---|---|")
-        for name, ms, n in breakdown:
-            print(f"| {name} | {ms:.2f} | {n:.2f} |" if n else f"| {name} | {ms:.2f} | |")
+        write()
+        write_one_thread()
+        bound = interleaved_medians({"threads": write, "one": write_one_thread}, args.repeats, max(args.steps, 50),
+                                    sync)
+        bound_s = min(bound.values())
+        mb = target.numel() * 4 / 1e6
+        row = f"| {num_envs} | " + " | ".join(f"{step_s[p] * 1e3:.2f}" for p in paths)
+        if len(paths) == 2:
+            row += f" | {step_s['old'] / step_s['new']:.2f}x"
+        row += (f" | {num_envs * args.agents / step_s['new']:,.0f} | {mb:.1f} | {bound_s * 1e3:.2f} "
+                f"({bound['threads'] * 1e3:.2f} / {bound['one'] * 1e3:.2f}) | ")
+        row += " | ".join(f"{bound_s / step_s[p]:.1%}" for p in paths) + " |"
+        print(row, flush=True)
+        if num_envs == args.breakdown:
+            for p, env in envs.items():
+                breakdowns[p] = task_breakdown(env, random_pool(env, args.agents), args.repeats * args.steps, sync)
+        envs = target = fns = None  # free this size before the next
+
+    for p, rows in breakdowns.items():
+        print(f"\n| {p} step: task (E = {args.breakdown}) | ms per step |")
+        print("|---|---|")
+        for name, ms in rows:
+            print(f"| {name} | {ms:.2f} |")
 
 
 if __name__ == "__main__":
