@@ -40,6 +40,7 @@ BLOCKED = -2        # dist value of a cell that another agent occupies (not ente
 
 FALLBACK_RANDOM = 0   # plan_paths: no frontier left -> a uniformly random action
 FALLBACK_STALEST = 1  # plan_paths: no frontier left -> walk to the nearest cell of largest tau
+NO_BOUND = -(1 << 30)  # oldest_seen of repeat_terms: any state (its tests hand it arbitrary last_seen)
 
 
 @ti.func
@@ -184,15 +185,16 @@ def plan_paths(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent
 def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti.i32, dist: ti.template(),
                            queue: ti.template(), s0: ti.i32, s1: ti.i32, src: ti.i32, first: ti.i32, now: ti.i32,
                            stale_steps: ti.i32, height: ti.template(), width: ti.template(),
-                           clean: ti.template()) -> ti.math.ivec2:
+                           clean: ti.template(), oldest_seen: ti.i32) -> ti.math.ivec2:
     """One BFS from `src` over known free cells that finds the repeat term's goal g (the reached cell of
     largest tau, the first in BFS order among ties) and, for every reached cell c, whether a shortest
     path from src to c can start with the step to the neighbour `first`.
 
     dist[s0, s1, c] = 2 * d(c) + f(c), -1 unreached: f(c) = 1 where some predecessor of c on a shortest
     path has f = 1, seeded f(first) = 1. Predecessors of c all lie one level nearer, so they are dequeued
-    (and have passed f on) before c is. The search stops once a cell of the largest possible tau (age
-    stale_steps) is dequeued: no later cell can beat it, and ties go to the earlier one. Returns
+    (and have passed f on) before c is. The search stops once a cell of the largest possible tau is
+    dequeued (age min(stale_steps, now - oldest_seen), oldest_seen a lower bound on the last_seen of
+    known cells): no later cell can beat it, and ties go to the earlier one. Returns
     (g, cells enqueued: queue[s0, s1, :tail]). With `clean` the row must be all -1 on entry (the
     caller resets the enqueued cells after use), which saves clearing all H*W cells when the search
     stops early; otherwise it is cleared here. With compile-time height and width the cell <-> (row,
@@ -200,6 +202,7 @@ def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti
     if ti.static(not clean):
         for i in range(height * width):
             dist[s0, s1, i] = -1
+    top = ti.min(stale_steps, now - oldest_seen)   # the largest age any known cell can have
     dist[s0, s1, src] = 0
     queue[s0, s1, 0] = src
     head = 0
@@ -213,7 +216,7 @@ def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti
         if age > best_age:
             best_age = age
             best = cur
-            if age >= stale_steps:
+            if age >= top:
                 break
         r = cur // width
         c = cur % width
@@ -241,14 +244,15 @@ def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti
 def repeat_term_of(known: ti.template(), last_seen: ti.template(), now: ti.i32, agent_pos: ti.template(),
                    history: ti.template(), dist: ti.template(), queue: ti.template(), e: ti.i32, a: ti.i32,
                    stale_steps: ti.i32, toward: ti.i32, ring: ti.template(), height: ti.template(),
-                   width: ti.template(), clean: ti.template()) -> ti.i32:
+                   width: ti.template(), clean: ti.template(), oldest_seen: ti.i32) -> ti.i32:
     """i_rep of agent (e, a), which is in the repeat condition (see `repeat_terms`). With `clean`, the
-    dist row is all -1 on entry and is left so (see `bfs_through_first_step`)."""
+    dist row is all -1 on entry and is left so; oldest_seen bounds last_seen of known cells from
+    below (see `bfs_through_first_step`)."""
     slot = (now - 1) % ring
     before = history[e, a, slot, 0] * width + history[e, a, slot, 1]
     after = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
     res = bfs_through_first_step(known, last_seen, e, dist, queue, e, a, before, after, now, stale_steps, height,
-                                 width, clean)
+                                 width, clean, oldest_seen)
     goal = res[0]
     code = dist[e, a, goal]
     if ti.static(clean):
@@ -276,7 +280,7 @@ def repeat_terms(known: I8_3, last_seen: I32_3, step: I32_1, agent_pos: I32_3, h
         term = 0
         if repeating[e, a]:
             term = repeat_term_of(known, last_seen, step[e], agent_pos, history, dist, queue, e, a, stale_steps,
-                                  toward, history.shape[2], known.shape[1], known.shape[2], False)
+                                  toward, history.shape[2], known.shape[1], known.shape[2], False, NO_BOUND)
         repeat_term[e, a] = term
 
 

@@ -48,9 +48,10 @@ def repeat_and_reward(known: ti.template(), last_seen: ti.template(), step: ti.t
                       view_offset: ti.f32, ring: ti.template(), height: ti.template(), width: ti.template()):
     term = 0
     if repeating[e, a]:
-        # dist rows stay all -1 between calls (the search resets what it touched): no H*W clear
+        # dist rows stay all -1 between calls (the search resets what it touched): no H*W clear; every
+        # known cell of a SearchEnv was seen at a step >= 0, so an age of `now` cannot be beaten either
         term = repeat_term_of(known, last_seen, step[e], agent_pos, history, dist, queue, e, a, stale_steps, toward,
-                              ring, height, width, True)
+                              ring, height, width, True, 0)
     repeat_term[e, a] = term
     reward_of(new_cells, collided, repeat_term, found_by, freshness, reward, e, a, explore_scale, explore_weight,
               collision_weight, repeat_weight, find_reward, view_weight, view_offset)
