@@ -28,7 +28,7 @@ from kernels import movement, observation, paths, reward, targets, timestamps, v
 from kernels import step as step_kernels
 
 from .config import Config
-from .runtime import init_taichi
+from .runtime import BoundLaunch, init_taichi
 
 INDEX_LIMIT = 2 ** 31   # flat cell indices over (E, N, H, W) are int32 in the kernels
 MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int32)  # action -> (d_row, d_col)
@@ -330,15 +330,36 @@ class SearchEnv:
         self._obs_args = (*flat, self._value_table, self.step_count, self.agent_pos, self.history, self.obs.view(-1),
                           obs64)
         self._obs_static = (N, S, S, self.history.shape[2], cuda)
+        self._actions = torch.zeros((E, N), dtype=torch.int32, device=self.device)
+        self._launch = None   # BoundLaunch of the step, made at the first step (False: the plain call)
+
+    # Taichi types of step_envs' scalar arguments, in the order of _fused_scalars
+    _FUSED_SCALAR_TYPES = ("uint", "int", "int", "int", "int", "float", "int", "float", "int", "int", "int",
+                           "float", "float", "float", "float", "float", "float", "float")
+
+    def _fused_scalars(self) -> tuple:
+        cfg, rcfg = self.cfg.env, self.cfg.reward
+        return (self.seed, cfg.stale_steps, rcfg.repeat_count, rcfg.repeat_window, int(rcfg.repeat_sign == "toward"),
+                float(cfg.beta_spawn), cfg.beta_min_explored, float(cfg.start_radius), cfg.target_exclusion_radius,
+                self.limit_lo, self.limit_hi, rcfg.explore_scale, rcfg.explore_weight, rcfg.collision_weight,
+                rcfg.repeat_weight, rcfg.find_reward, rcfg.view_weight, rcfg.view_offset)
 
     def _step_fused(self, actions: torch.Tensor) -> None:
-        cfg, rcfg = self.cfg.env, self.cfg.reward
-        step_kernels.step_envs(*self._fused_before, actions, *self._fused_after,
-                               self.seed, cfg.stale_steps, rcfg.repeat_count, rcfg.repeat_window,
-                               int(rcfg.repeat_sign == "toward"), float(cfg.beta_spawn), cfg.beta_min_explored,
-                               float(cfg.start_radius), cfg.target_exclusion_radius, self.limit_lo, self.limit_hi,
-                               rcfg.explore_scale, rcfg.explore_weight, rcfg.collision_weight, rcfg.repeat_weight,
-                               rcfg.find_reward, rcfg.view_weight, rcfg.view_offset, *self._fused_static)
+        scalars = self._fused_scalars()
+        if self._launch is None and self.device.type == "cpu":
+            # the step's tensors bound once (the actions through a buffer of their own); where Taichi's
+            # internals differ from 1.7.4's, the plain call below
+            try:
+                self._launch = BoundLaunch(step_kernels.step_envs,
+                                           (*self._fused_before, self._actions, *self._fused_after), scalars,
+                                           self._fused_static, self._FUSED_SCALAR_TYPES)
+            except (AttributeError, TypeError, ValueError):
+                self._launch = False
+        if self._launch:
+            self._actions.copy_(actions)
+            self._launch(scalars)
+            return
+        step_kernels.step_envs(*self._fused_before, actions, *self._fused_after, *scalars, *self._fused_static)
 
     def _build_obs(self) -> None:
         if self.fused:

@@ -58,3 +58,42 @@ def init_taichi(device: str | torch.device = "auto", kernel_profiler: bool = Fal
         raise DeviceError(f"Taichi was asked for {arch_name} but started on {got}; refusing to fall back silently")
     _STATE["arch"] = arch_name
     return tdev
+
+
+class BoundLaunch:
+    """A Taichi kernel launched again and again with the same tensors: their arguments are set once.
+
+    Taichi 1.7 checks and converts every argument in Python at every call (about 13 us per torch
+    tensor on the development box, 0.5 ms for the fused step's 37); the step's tensors are the
+    env's own buffers, updated in place, so this sets them once on a launch context and then sets
+    only the scalars (which may change between calls: SearchEnv.seed, the step limits) before each
+    launch. It uses Taichi's launch internals (1.7.4: Kernel.ensure_compiled, make_launch_context,
+    Program.compile_kernel / launch_kernel): `SearchEnv` uses it on the CPU only and falls back to
+    the plain call where those are missing. `kernel(*tensors, *scalars, *templates)` is the call it
+    stands for; scalar_types gives each scalar's Taichi type (int, unsigned or float)."""
+
+    def __init__(self, kernel, tensors: tuple, scalars: tuple, templates: tuple, scalar_types: tuple):
+        from taichi.lang import impl
+
+        primal = kernel._primal
+        args = (*tensors, *scalars, *templates)
+        key = primal.ensure_compiled(*args)
+        self._t_kernel = primal.compiled_kernels[key]
+        self._prog = impl.get_runtime().prog
+        self._compiled = self._prog.compile_kernel(self._prog.config(), self._prog.get_device_caps(), self._t_kernel)
+        self._ctx = self._t_kernel.make_launch_context()
+        self._tensors = tensors   # keeps them alive while their pointers are bound
+        for i, t in enumerate(tensors):
+            if not t.is_contiguous() or t.device.type != "cpu":
+                raise ValueError("BoundLaunch binds contiguous CPU tensors only")
+            self._ctx.set_arg_external_array_with_shape((i,), int(t.data_ptr()), t.element_size() * t.nelement(),
+                                                        list(t.shape), 0)
+        setters = {"int": self._ctx.set_arg_int, "uint": self._ctx.set_arg_uint, "float": self._ctx.set_arg_float}
+        first = len(tensors)
+        self._setters = [(setters[kind], (first + j,), float if kind == "float" else int)
+                         for j, kind in enumerate(scalar_types)]
+
+    def __call__(self, scalars: tuple) -> None:
+        for (setter, index, cast), value in zip(self._setters, scalars):
+            setter(index, cast(value))
+        self._prog.launch_kernel(self._compiled, self._ctx)

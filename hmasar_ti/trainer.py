@@ -49,7 +49,7 @@ _ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs
 # of resume states, which are then small enough to commit; the packs whose rows are saved under their own
 # names (_flags holds done, _ep_stats the _ep_* rows) and the fused step's scratch are left out as well
 _ENV_SCRATCH = {"bfs_dist", "bfs_queue", "final_obs", "obs",
-                "_flags", "_success", "_truncated", "_ep_stats", "_repeat_dist", "_value_table"}
+                "_flags", "_success", "_truncated", "_ep_stats", "_repeat_dist", "_value_table", "_actions"}
 
 METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo", "t_hi", "episodes",
                  "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",

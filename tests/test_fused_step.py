@@ -7,6 +7,7 @@ import torch
 from conftest import make_cfg, random_maps
 
 from hmasar_ti.env import SearchEnv
+from hmasar_ti.runtime import BoundLaunch
 from kernels import observation
 
 # every state tensor a step writes, compared exactly after each step
@@ -76,6 +77,23 @@ def test_fused_step_equals_the_separate_kernels(name):
         assert seen["found"] > 0, seen
     # the repeat term's search rows are left all -1 for the next step
     assert bool((fused._repeat_dist == -1).all())
+
+
+def test_bound_launch_follows_seed_and_step_limit_changes():
+    """The step's arguments are bound once (BoundLaunch), its scalars set at every launch: a new seed
+    (as the adapters' set_seed assigns) and new step limits take effect as in the separate kernels."""
+    fused, plain = make_env("beta", True), make_env("beta", False)
+    fused.reset(), plain.reset()
+    rng = np.random.default_rng(2)
+    for t in range(40):
+        if t == 12:
+            for env in (fused, plain):
+                env.seed = 12345
+                env.set_step_limits(3, 6)
+        actions = torch.as_tensor(rng.integers(0, 4, size=(fused.num_envs, fused.num_agents)))
+        assert_same_step(fused, plain, fused.step(actions), plain.step(actions), f"step {t}")
+    assert isinstance(fused._launch, BoundLaunch)   # the bound path ran, not the plain call
+    assert int(fused.step_limit.max()) <= 6          # the new limits were used
 
 
 @pytest.mark.parametrize("name", ["beta", "odd size, one agent, long ring"])
