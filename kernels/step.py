@@ -13,7 +13,7 @@ The results are those of the separate kernels, bit for bit (tests/test_fused_ste
 """
 import taichi as ti
 
-from .common import F32_2, I8_3, I32_1, I32_2, I32_3, I32_4, U8_1, U8_2, U8_3, map_of
+from .common import F32_2, I8_3, I32_1, I32_2, I32_3, I32_4, U8_2, U8_3, map_of
 from .episode import start_env
 from .movement import move_env
 from .observation import (F32_FLAT, I8_FLAT, I32_FLAT, I64_FLAT, write_env_observation, write_marks_n,

@@ -2,7 +2,7 @@
 import taichi as ti
 
 from .common import (FREE, I8_3, I32_1, I32_2, I32_3, NEIGHBOURS, STREAM_BETA_SPAWN, STREAM_TARGET_PLACE,
-                     STREAM_TARGET_WALK, U8_3, below, draw_u32, is_wall, is_wall_hw, map_of)
+                     STREAM_TARGET_WALK, U8_3, below, draw_u32, is_wall_hw, map_of)
 from .visibility import visible, visible_hw
 
 
