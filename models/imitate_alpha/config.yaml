@@ -45,9 +45,10 @@ algo:
   ppo_epochs: 5
   num_minibatches: 1
   minibatch_size: 512
+  micro_batch: 512
   critic_input: team
   batched_act: auto
-  init_from: ''
+  init_from: models/imitate_alpha/model.pt
   normalize_advantages: true
   share_actor: true
   sequential: true
@@ -56,7 +57,7 @@ algo:
   value_norm: true
   team_reward: false
   teacher: coordinated
-  teacher_decay: 100
+  teacher_decay: 0
   teacher_floor: 0.0
   imitation_target: path
   imitation_epochs: 4
@@ -90,19 +91,20 @@ curriculum:
   window: 128
   reset_best_on_step: true
 train:
-  name: imitate_alpha
+  name: imitate2_alpha
   total_steps: 2000000
-  max_wall_s: 0
+  max_wall_s: 3900
   num_envs: 64
-  seed: 1
+  seed: 2
   log_every: 1
-  checkpoint_every: 50
+  checkpoint_every: 10
   torch_threads: 1
   precision: auto
   tune_allocator: true
   progress: false
   plot_every: 50
   fallback_maps: generated:1024:0
+  tensorboard: false
 robot:
   profile: turtlebot3_burger
   cell_size_m: 0.25
@@ -133,3 +135,9 @@ planner:
   hysteresis: 0.0
   rank_cost: 20.0
   avoid_agents: true
+  belief_radius: 4
+  belief_offset: 4
+  belief_unknown_weight: 1.0
+  belief_explore: 0.03
+  belief_hysteresis: 0.2
+  belief_rank_cost: 0.0

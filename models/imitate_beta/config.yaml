@@ -48,7 +48,7 @@ algo:
   micro_batch: 512
   critic_input: team
   batched_act: auto
-  init_from: ''
+  init_from: models/imitate_beta/model.pt
   normalize_advantages: true
   share_actor: true
   sequential: true
@@ -57,7 +57,7 @@ algo:
   value_norm: true
   team_reward: false
   teacher: coordinated
-  teacher_decay: 100
+  teacher_decay: 0
   teacher_floor: 0.0
   imitation_target: path
   imitation_epochs: 4
@@ -91,13 +91,13 @@ curriculum:
   window: 128
   reset_best_on_step: true
 train:
-  name: imitate_beta
+  name: imitate2_beta
   total_steps: 2000000
-  max_wall_s: 0
+  max_wall_s: 3900
   num_envs: 64
-  seed: 1
+  seed: 2
   log_every: 1
-  checkpoint_every: 50
+  checkpoint_every: 10
   torch_threads: 1
   precision: auto
   tune_allocator: true
