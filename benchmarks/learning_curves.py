@@ -9,7 +9,8 @@ checkpoints, plus the warm start's imitation accuracy.
         --accuracy benchmarks/results/imitation_accuracy_alpha.json 1228800
 
 A chain is a list of run folders (each RUN[:STEPS], STEPS: the env steps of the checkpoint the next run
-started from; the rest of that run's rows are left out), laid end to end on one step axis. The training
+started from; the rest of that run's rows are left out), laid end to end on one step axis; a first part
+@STEPS starts the chain at that step (a branch off another chain). The training
 curve is the learner's own success rate: `probe_success_rate` (learner-alone environments) in an
 imitation run, `success_rate` in an on-policy run (its episodes are as long as the curriculum's E then,
 printed beside the curve where E < 250). A point is the network-alone SR of an evaluate.py JSON (its
@@ -37,6 +38,9 @@ def chain_curves(parts: list[str]) -> list[dict]:
     """One segment per run: x (env steps from the chain's start), y (success), accuracy, E."""
     offset, segments = 0, []
     for part in parts:
+        if part.startswith("@"):            # @STEPS: the chain starts where another one left off
+            offset = int(part[1:])
+            continue
         run, _, cut = part.partition(":")
         rows = read_rows(Path(run))
         stop = int(cut) if cut else None
