@@ -25,6 +25,7 @@ import os
 import sys
 from pathlib import Path
 
+FULL_EPISODE = 250    # SPEC's episode length: the curriculum's E_max
 
 def read_rows(run: Path) -> list[dict]:
     path = run / "metrics.csv"
@@ -51,7 +52,11 @@ def chain_curves(parts: list[str]) -> list[dict]:
         key = "probe_success_rate" if imitation else "success_rate"
         seg = {"run": run, "imitation": imitation, "x": [], "y": [], "acc": [], "E": []}
         for r in rows:
-            if r.get(key, "") == "":
+            # an on-policy run's training episodes are E steps long: below the full episode its success
+            # rate says nothing about the network on 250-step episodes, so only full-episode stages are drawn
+            if r.get(key, "") == "" or (not imitation and int(r["E"]) < FULL_EPISODE):
+                seg["short_E"] = int(r["E"])
+                seg.setdefault("short_x", []).append(offset + int(r["env_steps"]))
                 continue
             seg["x"].append(offset + int(r["env_steps"]))
             seg["y"].append(100.0 * float(r[key]))
@@ -95,13 +100,14 @@ def main() -> int:
         colour = colours[i % len(colours)]
         for j, seg in enumerate(segments):
             style = "--" if seg["imitation"] else "-"
-            name = f"{label}: {'DAgger, learner alone' if seg['imitation'] else 'on-policy'} ({seg['run']})"
-            ax.plot(seg["x"], smooth(seg["y"], args.smooth), style, color=colour, lw=1.4, label=name)
-            short = [k for k, e in enumerate(seg["E"]) if e < 250]
-            if short:
-                k = short[-1]
-                ax.annotate(f"E={seg['E'][k]}", (seg["x"][k], smooth(seg["y"], args.smooth)[k]), fontsize=7,
-                            color=colour)
+            name = (f"{label}: {'learner-alone probes (training maps)' if seg['imitation'] else 'training episodes'}"
+                    if j == 0 else None)
+            if seg["x"]:
+                ax.plot(seg["x"], smooth(seg["y"], args.smooth), style, color=colour, lw=1.4, label=name)
+            if seg.get("short_x"):       # the stages below E_max: where they ran, not a success rate
+                xs = seg["short_x"]
+                ax.plot([xs[0], xs[-1]], [1, 1], ":", color=colour, lw=2,
+                        label=f"{label}: training at E={seg['short_E']} (no comparable success rate)")
             acc = [(x, a) for x, a in zip(seg["x"], seg["acc"]) if a is not None]
             if acc:
                 first = not any(s["acc"] and any(a is not None for a in s["acc"]) for s in segments[:j])
