@@ -48,7 +48,7 @@ algo:
   micro_batch: 512
   critic_input: team
   batched_act: auto
-  init_from: models/imitate_beta/model.pt
+  init_from: runs/imitate2_beta/last.pt
   normalize_advantages: true
   share_actor: true
   sequential: true
@@ -91,11 +91,11 @@ curriculum:
   window: 128
   reset_best_on_step: true
 train:
-  name: imitate2_beta
+  name: imitate3_beta
   total_steps: 2000000
-  max_wall_s: 3900
+  max_wall_s: 2500
   num_envs: 64
-  seed: 2
+  seed: 3
   log_every: 1
   checkpoint_every: 10
   torch_threads: 1
