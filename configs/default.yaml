@@ -54,6 +54,7 @@ algo:
   critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
   batched_act: auto       # stacked: the N actors act in one grouped pass (network.stacked_logits) | loop: N calls | auto: stacked on CUDA, loop on the CPU, where the grouped pass measured slower
   init_from: ""           # warm start: a checkpoint (train or model) whose actors (one may initialise all N) and critic start this run; optimisers fresh; "" = random init
+  init_team_size: same    # same: init_from must have been trained for env.num_agents agents | any: a checkpoint with one shared actor (imitate's) may start another team size (the observation and the team critic's input do not depend on it)
   normalize_advantages: true  # normalise A_pi over the rollout before eq. 10
   share_actor: false      # true: one actor for all agents (MAPPO-style) | false: one per agent (HAPPO/HCT)
   sequential: true        # true: agents update one after another with the eq. 10 factor | false: all at once, factor 1
@@ -80,6 +81,7 @@ algo:
   alpha_lr: 3.0e-4        # Adam learning rate of each agent's entropy temperature
   init_alpha: 0.2         # initial entropy temperature
   target_entropy_ratio: 0.5  # target entropy = ratio * log(4) nats per agent
+  critic_warmup_steps: 0  # MASAC: gradient steps of the critics alone before the first actor step (a warm-started run, algo.init_from, sets it so the actor is not moved by an unfitted Q)
 
 network:
   conv_channels: [8, 32, 32]  # output channels of the 3x3 (stride 1), 2x2 (stride 2) and 5x5 (stride 5) convolutions (Fig. 4)

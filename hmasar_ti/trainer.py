@@ -343,7 +343,7 @@ class Trainer:
         network, or when this algorithm cannot take a warm start."""
         if not hasattr(self.algo, "warm_start"):
             raise ValueError(f"algo.init_from is set, but algo.name={self.cfg.algo.name} takes no warm start "
-                             f"(on-policy algorithms do: hct, happo, happo_nc, mappo)")
+                             f"(hct, happo, happo_nc, mappo and masac do)")
         path = Path(source)
         if not path.exists() and not path.is_absolute() and (REPO_ROOT / path).exists():
             path = REPO_ROOT / path
@@ -352,12 +352,21 @@ class Trainer:
         except CheckpointError as exc:
             raise CheckpointError(f"algo.init_from: {exc}") from None
         trained, here = ckpt["config"], self.cfg.to_dict()
+        # the observation (SPEC 2) and the team critic's input have the same shape for every team size, so
+        # a deliberate transfer (algo.init_team_size: any) may start N agents from one shared actor
+        other_size = self.cfg.algo.init_team_size == "any"
+        keys = ("env.map_size", "network") if other_size else ("env.num_agents", "env.map_size", "network")
         problems = [f"{key}: checkpoint {_dig(trained, key)!r}, this run {_dig(here, key)!r}"
-                    for key in ("env.num_agents", "env.map_size", "network")
-                    if _dig(trained, key) != _dig(here, key)]
+                    for key in keys if _dig(trained, key) != _dig(here, key)]
         if problems:
-            raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems))
+            raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems)
+                                  + (" (algo.init_team_size=any starts another team size from a shared actor)"
+                                     if any(p.startswith("env.num_agents") for p in problems) else ""))
         state = ckpt.get("algo_state") or {"actors": ckpt["policy"]["actors"]}
+        if _dig(trained, "env.num_agents") != _dig(here, "env.num_agents") and len(state["actors"]) != 1:
+            raise CheckpointError(f"algo.init_from {ckpt['path']}: algo.init_team_size=any starts "
+                                  f"{_dig(here, 'env.num_agents')} agents from one shared actor, and this "
+                                  f"checkpoint holds {len(state['actors'])} (one per agent of its team)")
         self.algo.warm_start(state, ckpt["path"])
         print(f"{self.cfg.train.name}: warm start from {ckpt['path']} ({ckpt['algo']}, "
               f"{ckpt.get('meta', {}).get('env_steps', '?')} env steps)", file=sys.stderr)

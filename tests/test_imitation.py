@@ -139,8 +139,58 @@ def test_init_from_refuses_a_mismatched_checkpoint(tmp_path):
         Trainer(small_cfg("hct", "algo.critic_input=agent", f"algo.init_from={ckpt}"), tmp_path / "c", maps=maps)
     with pytest.raises(CheckpointError, match="does not exist"):
         Trainer(small_cfg("hct", f"algo.init_from={tmp_path / 'nope.pt'}"), tmp_path / "d", maps=maps)
-    with pytest.raises(ValueError, match="takes no warm start"):
-        Trainer(small_cfg("masac", f"algo.init_from={ckpt}"), tmp_path / "e", maps=maps)
+
+
+def test_masac_warm_start_fits_its_critics_before_the_first_actor_step(tmp_path):
+    maps = room_maps(8, 2)
+    src = Trainer(_imitate_cfg("train.total_steps=256"), tmp_path / "im", maps=maps)
+    src.run()
+    actor = src.algo.actors[0].state_dict()
+    # 2 iterations of 32 envs x 16 steps, 16 gradient steps each: 32 steps in all
+    common = ("algo.learning_starts=0", "algo.buffer_size=2048", "train.total_steps=1024",
+              f"algo.init_from={tmp_path / 'im' / 'last.pt'}")
+    moved = {}
+    for warmup in (32, 16):
+        t = Trainer(small_cfg("masac", f"algo.critic_warmup_steps={warmup}", *common), tmp_path / f"m{warmup}",
+                    maps=maps)
+        for a in t.algo.actors:                       # the imitation actor starts every MASAC actor
+            for k, v in a.state_dict().items():
+                assert torch.equal(v, actor[k]), k
+        q_before = [p.detach().clone() for p in t.algo.q1.parameters()]
+        t.run()
+        assert t.algo.critic_steps == 32
+        assert any(not torch.equal(p, q) for p, q in zip(t.algo.q1.parameters(), q_before))   # critics fitted
+        moved[warmup] = any(not torch.equal(v, actor[k]) for a in t.algo.actors for k, v in a.state_dict().items())
+    assert moved == {32: False, 16: True}, moved     # actors wait for exactly the warm-up steps
+
+
+def test_init_team_size_any_starts_another_team_size_from_a_shared_actor(tmp_path):
+    maps = room_maps(8, 2)
+    src = Trainer(_imitate_cfg("train.total_steps=256", "algo.critic_input=team"), tmp_path / "im", maps=maps)
+    src.run()
+    ckpt = tmp_path / "im" / "last.pt"
+    actor, critic = src.algo.actors[0].state_dict(), src.algo.critic.state_dict()
+    for algo, n in (("imitate", 3), ("hct", 4)):
+        extra = ("algo.critic_input=team",) if algo == "hct" else ()
+        make = _imitate_cfg if algo == "imitate" else (lambda *a: small_cfg("hct", *a))
+        t = Trainer(make(f"env.num_agents={n}", "algo.init_team_size=any", f"algo.init_from={ckpt}",
+                         "train.total_steps=256", *extra), tmp_path / f"{algo}{n}", maps=maps)
+        assert len(t.algo.actors) == (1 if algo == "imitate" else n)
+        for a in t.algo.actors:
+            for k, v in a.state_dict().items():
+                assert torch.equal(v, actor[k]), (algo, k)
+        for k, v in t.algo.critic.state_dict().items():
+            assert torch.equal(v, critic[k]), (algo, k)
+        t.run()                                      # and it trains at the new team size
+    # a checkpoint with one actor per agent cannot say which of them the extra agents should get
+    Trainer(small_cfg("hct", "train.total_steps=256"), tmp_path / "hct2", maps=maps).run()
+    with pytest.raises(CheckpointError, match="from one shared actor, and this checkpoint holds 2"):
+        Trainer(small_cfg("hct", "env.num_agents=3", "algo.init_team_size=any",
+                          f"algo.init_from={tmp_path / 'hct2' / 'last.pt'}"), tmp_path / "x", maps=maps)
+    # the default still refuses, and says how to ask for the transfer
+    with pytest.raises(CheckpointError, match="init_team_size=any"):
+        Trainer(small_cfg("hct", "env.num_agents=3", "algo.critic_input=team", f"algo.init_from={ckpt}"),
+                tmp_path / "y", maps=maps)
 
 
 def test_imitate_refuses_a_learned_teacher_and_too_many_probes(tmp_path):

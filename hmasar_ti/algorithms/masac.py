@@ -8,6 +8,9 @@
 - One entropy temperature alpha_i per agent, tuned towards target_entropy_ratio * log 4.
 - Replay buffer on the simulator's device; every iteration the trainer's rollout is appended and
   algo.updates_per_iteration gradient steps follow, all agents at once.
+- Warm start (algo.init_from, the imitation actor): the actors start from it, the critics fresh, and the
+  first algo.critic_warmup_steps gradient steps move the critics only, so that the first policy step
+  follows a fitted Q instead of a random one.
 
 One gradient step, with b transitions (o, a, r, o', d) from the buffer (d = terminated, not truncated):
     a' ~ pi(. | o')  (every agent, current policies)
@@ -110,6 +113,18 @@ class MASAC:
         self.others = torch.tensor([[j for j in range(N) if j != i] for i in range(N)], dtype=torch.long,
                                    device=device).view(N, N - 1)
         self.env_steps = 0
+        self.critic_steps = 0          # gradient steps taken; the first algo.critic_warmup_steps move the critics only
+
+    def warm_start(self, state: dict, source: str) -> None:
+        """`algo.init_from`: the actors from another run (one shared actor, imitate's, may initialise all N);
+        the critics, targets and temperatures stay fresh (an on-policy V cannot start a Q), so they are fitted
+        alone for algo.critic_warmup_steps gradient steps before the first actor step moves the warm start."""
+        actors = state["actors"]
+        if len(actors) not in (1, len(self.actors)):
+            raise ValueError(f"init_from {source}: it holds {len(actors)} actors; this run has {len(self.actors)} "
+                             f"(a checkpoint with one actor may initialise them all)")
+        for i, actor in enumerate(self.actors):
+            actor.load_state_dict(actors[i if len(actors) > 1 else 0])
 
     # ------------------------------------------------------------------ acting
     def _logits(self, obs: torch.Tensor) -> torch.Tensor:
@@ -175,6 +190,10 @@ class MASAC:
         L_q.backward()
         nn.utils.clip_grad_norm_([*self.q1.parameters(), *self.q2.parameters()], a.max_grad_norm)
         self.q_opt.step()
+        self.critic_steps += 1
+        if self.critic_steps <= a.critic_warmup_steps:      # critics alone: the actors wait for a fitted Q
+            self._polyak()
+            return {"q_loss": float(L_q.detach()), "alpha": float(alpha.mean())}
         # actors, simultaneously
         logp = F.log_softmax(self._logits(obs), -1)                                      # (b, N, 4)
         p = logp.exp()
@@ -193,13 +212,16 @@ class MASAC:
         self.alpha_opt.zero_grad(set_to_none=True)
         L_alpha.backward()
         self.alpha_opt.step()
-        # Polyak averaging of the target critics
-        with torch.no_grad():
-            for net, targ in ((self.q1, self.q1_targ), (self.q2, self.q2_targ)):
-                for p_, pt in zip(net.parameters(), targ.parameters()):
-                    pt.lerp_(p_, a.tau)
+        self._polyak()
         return {"q_loss": float(L_q.detach()), "policy_loss": float(L_pi.detach()), "entropy": float(entropy.mean()),
                 "alpha": float(alpha.mean())}
+
+    @torch.no_grad()
+    def _polyak(self) -> None:
+        """Polyak averaging of the target critics, after every critic step."""
+        for net, targ in ((self.q1, self.q1_targ), (self.q2, self.q2_targ)):
+            for p_, pt in zip(net.parameters(), targ.parameters()):
+                pt.lerp_(p_, self.cfg.algo.tau)
 
     # ------------------------------------------------------------------ state
     def policy_state(self) -> dict:
@@ -212,7 +234,7 @@ class MASAC:
                 "log_alpha": self.log_alpha.detach().clone(),
                 "actor_opts": [opt.state_dict() for opt in self.actor_opts],
                 "q_opt": self.q_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
-                "replay": self.replay.state_dict(), "env_steps": self.env_steps}
+                "replay": self.replay.state_dict(), "env_steps": self.env_steps, "critic_steps": self.critic_steps}
 
     def load_state_dict(self, state: dict) -> None:
         for actor, sd in zip(self.actors, state["actors"], strict=True):
@@ -227,6 +249,7 @@ class MASAC:
         self.alpha_opt.load_state_dict(state["alpha_opt"])
         self.replay.load_state_dict(state["replay"])
         self.env_steps = int(state["env_steps"])
+        self.critic_steps = int(state.get("critic_steps", 0))   # absent in states written before the warm-up existed
 
     def parameters_vector(self) -> torch.Tensor:
         mods = [*self.actors, self.q1, self.q2]
