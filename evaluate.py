@@ -24,7 +24,7 @@ from pathlib import Path
 from hmasar_ti.config import CONFIG_DIR, ConfigError, load_config
 from hmasar_ti.env import EnvError
 from hmasar_ti.evaluation import (EvaluationError, evaluate, evaluate_tables, format_paper_tables, format_tables,
-                                  plot_agents, write_json)
+                                  plot_agents, read_json, write_json)
 from hmasar_ti.maps import MapError
 from hmasar_ti.policies import POLICIES, PolicyError
 from hmasar_ti.runtime import DeviceError
@@ -73,9 +73,27 @@ def main(argv=None) -> int:
                         "minimal: each agent's steps back to back")
     p.add_argument("--plot", help="path prefix of the SR/ASC-against-agents plots (default: the --out stem, "
                                   "else eval); written with several eval.agents")
+    p.add_argument("--replot", nargs="+", metavar="JSON",
+                   help="draw the SR/ASC-against-agents plots again from results files that --out wrote (several "
+                        "files are drawn together, e.g. one per scenario), to --plot PREFIX; evaluates nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. eval.agents=[2,3,4,5]")
     args = p.parse_args(argv)
+    if args.replot:
+        if args.tables or args.policy or not args.plot:
+            p.error("--replot JSON... draws plots from files: give --plot PREFIX, and neither --policy nor --tables")
+        try:
+            results = [r for path in args.replot for r in read_json(path)]
+        except EvaluationError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        written = plot_agents(results, args.plot)
+        if not written:
+            print("error: no scenario in these files has results for two or more team sizes", file=sys.stderr)
+            return 2
+        for path in written:
+            print(f"wrote {path}")
+        return 0
     if bool(args.tables) == bool(args.policy):
         p.error("give --policy NAME[,NAME...] or --tables (not both)")
     if args.tables:

@@ -37,7 +37,8 @@ def export(checkpoint: str, model_dir: str) -> int:
             os.replace(tmp, out / name)
     meta = ckpt.get("meta", {})
     print(f"wrote {out / 'model.pt'} ({(out / 'model.pt').stat().st_size / 1e6:.2f} MB): algo {ckpt['algo']}, "
-          f"iteration {meta.get('iteration')}, {meta.get('env_steps')} env steps, E={meta.get('curriculum_E')}")
+          f"iteration {meta.get('iteration')}, {meta.get('env_steps')} env steps"
+          + (f", curriculum E={meta.get('curriculum_E')}" if ckpt["config"]["curriculum"]["enabled"] else ""))
     return 0
 
 
@@ -72,8 +73,9 @@ def main(argv=None) -> int:
             world.close()
     if world is not None and not world.is_main:
         return 0
-    print(f"{t.run_dir}: {t.iteration} iterations, {t.env_steps} env steps, curriculum E={t.curriculum.e}"
-          f"{' (finished)' if t.curriculum.finished else ''}, {t.wall_s:.0f} s")
+    stage = (f"curriculum E={t.curriculum.e}{' (finished)' if t.curriculum.finished else ''}"
+             if t.curriculum.enabled else "no curriculum")
+    print(f"{t.run_dir}: {t.iteration} iterations, {t.env_steps} env steps, {stage}, {t.wall_s:.0f} s")
     return 0
 
 

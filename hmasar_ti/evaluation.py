@@ -166,7 +166,8 @@ class RunResult:
         out = {"policy": self.policy, "scenario": self.scenario, "agents": self.agents, "episodes": self.episodes,
                "seeds": self.seeds, **{k: list(v) if isinstance(v, tuple) else v for k, v in self.metrics.items()},
                "wall_s": round(self.wall_s, 3),
-               "episode_steps": self.steps.tolist(), "episode_found": self.found.tolist()}
+               "episode_steps": self.steps.tolist(), "episode_found": self.found.tolist(),
+               "episode_success": np.asarray(self.success, dtype=bool).tolist()}
         if self.robot is not None:
             out.update({k: self.robot[k] for k in ROBOT_KEYS})
             out["robot"] = self.robot
@@ -379,6 +380,8 @@ PAPER_ROWS = {
     "beta": {"HMA-SAR": (80.88, 185.04, 5.68), "HAPPO": (55.78, 213.29, 4.71), "HAPPO-NC": (39.84, 227.97, 5.08),
              "MASAC": (25.90, 239.74, 4.10), "MAPPO": (22.31, 242.33, 4.04), "Frontier": (1.20, 249.57, 0.96)},
 }
+# the HMA-SAR points of Figs. 8-9 that the paper's text states: agents -> (SR %, ASC)
+PAPER_AGENT_POINTS = {"alpha": {2: (97.61, 125.91), 5: (100.0, 81.65)}, "beta": {2: (80.88, 185.04), 5: (99.60, 110.42)}}
 PAPER_NAME = {"hct+hybrid": "HMA-SAR", "happo": "HAPPO", "happo_nc": "HAPPO-NC", "masac": "MASAC", "mappo": "MAPPO",
               "frontier": "Frontier"}
 
@@ -535,8 +538,38 @@ def write_json(results: Sequence[RunResult], path: str | os.PathLike, cfg: Confi
     return path
 
 
+def read_json(path: str | os.PathLike) -> list[RunResult]:
+    """The results of a file that write_json wrote, with their metrics and intervals as stored (for plotting
+    them again, or together with another file's); an EvaluationError names the file and what is wrong."""
+    path = Path(path)
+    try:
+        payload = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise EvaluationError(f"results file {path} cannot be read as JSON ({exc})") from None
+    rows = payload.get("results") if isinstance(payload, dict) else None
+    if not isinstance(rows, list):
+        raise EvaluationError(f"results file {path} has no 'results' list (it was not written by evaluate.py --out)")
+    out = []
+    for i, row in enumerate(rows):
+        missing = [k for k in ("policy", "scenario", "agents", "episodes", "SR", "ASC", "episode_steps",
+                               "episode_found") if k not in row]
+        if missing:
+            raise EvaluationError(f"results file {path}: result {i} lacks {', '.join(missing)}")
+        steps, found = np.asarray(row["episode_steps"]), np.asarray(row["episode_found"])
+        # files written before episode_success was stored: an episode that ended before the step limit succeeded
+        success = np.asarray(row["episode_success"], dtype=bool) if "episode_success" in row else \
+            steps < int(row.get("max_steps", 250))
+        metrics = {k: (tuple(v) if isinstance(v, list) else v) for k, v in row.items()
+                   if k in {"SR", "ASC", "VSC", "AFT", "VFT", "SR_ci", "ASC_ci", "AFT_ci"}}
+        out.append(RunResult(row["policy"], row["scenario"], int(row["agents"]), int(row["episodes"]), steps, found,
+                             success, float(row.get("wall_s", 0.0)),
+                             metrics=metrics, seeds=int(row.get("seeds", 1))))
+    return out
+
+
 def plot_agents(results: Sequence[RunResult], prefix: str | os.PathLike) -> list[Path]:
-    """Per scenario, SR and ASC against the team size (the paper's Figs. 8 and 9); one PNG each."""
+    """Per scenario, SR and ASC against the team size (the paper's Figs. 8 and 9), with 95 % interval bars;
+    one PNG each."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -551,14 +584,25 @@ def plot_agents(results: Sequence[RunResult], prefix: str | os.PathLike) -> list
         for policy in dict.fromkeys(r.policy for r in rows):
             pr = sorted((r for r in rows if r.policy == policy), key=lambda r: r.agents)
             n = [r.agents for r in pr]
-            ax_sr.plot(n, [r.metrics["SR"] for r in pr], marker="o", label=policy)
-            ax_asc.plot(n, [r.metrics["ASC"] for r in pr], marker="s", label=policy)
+            for ax, key, marker in ((ax_sr, "SR", "o"), (ax_asc, "ASC", "s")):
+                y = [r.metrics[key] for r in pr]
+                ci = [r.metrics.get(f"{key}_ci") for r in pr]
+                # the 95 % interval as an error bar where every point has one (metric_intervals)
+                err = None if any(c is None for c in ci) else \
+                    [[v - c[0] for v, c in zip(y, ci)], [c[1] - v for v, c in zip(y, ci)]]
+                ax.errorbar(n, y, yerr=err, marker=marker, capsize=3, label=policy)
+        # the paper's HMA-SAR points that its text gives (SPEC 6): 2 and 5 agents, drawn where we evaluated them
+        paper = {n: v for n, v in PAPER_AGENT_POINTS.get(scenario, {}).items() if n in {r.agents for r in rows}}
+        if paper:
+            n = sorted(paper)
+            ax_sr.plot(n, [paper[k][0] for k in n], "kx", markersize=8, label="HMA-SAR (paper)")
+            ax_asc.plot(n, [paper[k][1] for k in n], "kx", markersize=8, label="HMA-SAR (paper)")
         for ax, label in ((ax_sr, "SR (%)"), (ax_asc, "ASC (steps)")):
             ax.set_xlabel("agents")
             ax.set_ylabel(label)
             ax.set_xticks(sorted({r.agents for r in rows}))
             ax.grid(alpha=0.3)
-        ax_sr.set_ylim(0, 100)
+        ax_sr.set_ylim(0, 103)
         ax_asc.legend(fontsize=8)
         fig.suptitle(f"Scenario {scenario}: SR and ASC against the number of agents")
         fig.tight_layout()
@@ -573,5 +617,5 @@ def plot_agents(results: Sequence[RunResult], prefix: str | os.PathLike) -> list
 
 
 __all__ = ["EvaluationError", "compute_metrics", "resolve_maps", "check_workload", "run_config", "run_episodes",
-           "evaluate", "format_tables", "format_robot_table", "robot_profile", "write_json", "plot_agents",
+           "evaluate", "format_tables", "format_robot_table", "robot_profile", "write_json", "read_json", "plot_agents",
            "RunResult", "ConfigError", "MapError", "ROBOT_KEYS"]

@@ -158,6 +158,19 @@ def test_command_line_writes_the_table_json_plots_and_renders(tmp_path, capsys):
                               [f == 6 for f in row["episode_found"]])
         assert row["ASC"] == pytest.approx(ref["ASC"]) and row["VFT"] == pytest.approx(ref["VFT"])
     assert (tmp_path / "res_alpha_agents.png").is_file() and (tmp_path / "res_beta_agents.png").is_file()
+    # --replot draws the same plots from the file alone, the metrics and intervals as stored
+    from hmasar_ti.evaluation import read_json
+    again = read_json(out)
+    assert [(r.policy, r.scenario, r.agents) for r in again] == [(r["policy"], r["scenario"], r["agents"]) for r in rows]
+    for r, row in zip(again, rows):
+        assert r.metrics["SR"] == row["SR"] and list(r.metrics["ASC_ci"]) == row["ASC_ci"]
+        assert r.success.tolist() == row["episode_success"] and r.success.sum() * 100 / 2 == row["SR"]
+    assert evaluate_script.main(["--replot", str(out), "--plot", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again_alpha_agents.png").is_file() and (tmp_path / "again_beta_agents.png").is_file()
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"eval": {}}')
+    assert evaluate_script.main(["--replot", str(bad), "--plot", str(tmp_path / "x")]) == 2
+    assert f"results file {bad} has no 'results' list" in capsys.readouterr().err
     renders = sorted(p.name for p in (tmp_path / "res_renders").iterdir())
     assert "coordinated_beta_3a_ep0000.gif" in renders and "frontier_alpha_2a_ep0000.png" in renders
     assert len(renders) == 2 * 2 * 2 * 2
