@@ -78,7 +78,7 @@ def main(argv=None) -> int:
                         "files are drawn together, e.g. one per scenario), to --plot PREFIX; evaluates nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. eval.agents=[2,3,4,5]")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)   # overrides may come before and after the options
     if args.replot:
         if args.tables or args.policy or not args.plot:
             p.error("--replot JSON... draws plots from files: give --plot PREFIX, and neither --policy nor --tables")
