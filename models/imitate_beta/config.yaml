@@ -93,7 +93,7 @@ curriculum:
 train:
   name: imitate3_beta
   total_steps: 2000000
-  max_wall_s: 2500
+  max_wall_s: 8800
   num_envs: 64
   seed: 3
   log_every: 1
