@@ -388,26 +388,28 @@ PAPER_NAME = {"hct+hybrid": "HMA-SAR", "happo": "HAPPO", "happo_nc": "HAPPO-NC",
 
 def evaluate_tables(cfg: Config, progress: bool = True, notice: Callable[[str], None] = print,
                     seeds: int = 1, maps: MapSet | None = None) -> tuple[list[RunResult], list[str]]:
-    """Tables I and II: every learned algorithm with a shipped 2-agent model in every evaluated scenario,
-    without and with the hybrid mechanism, plus the planners; 2 agents. Returns the results and the
-    learned algorithms left out for want of a model (each with the reason)."""
+    """Tables I and II: in each evaluated scenario every learned algorithm with a shipped 2-agent model for it,
+    without and with the hybrid mechanism, plus the planners; 2 agents. Returns the results and, per
+    scenario, the learned algorithms left out for want of a model (each with the reason)."""
     from .checkpoint import LEARNED_POLICIES, default_model_path, missing_model_message
     cfg = copy.deepcopy(cfg)
     cfg.eval["agents"] = [2]
     if maps is None:
         maps = resolve_maps(cfg, notice=notice)
-    scenarios = as_list(cfg.eval.scenarios)
-    learned, missing = [], []
-    for name in LEARNED_POLICIES:
-        absent = [s for s in scenarios if not default_model_path(name, run_config(cfg, s, 2)).is_file()]
-        if absent:
-            missing.append(missing_model_message(name, run_config(cfg, absent[0], 2)))
-        else:
-            learned.append(name)
     kw = dict(progress=progress, notice=notice, seeds=seeds, maps=maps)
-    results = evaluate(cfg, list(TABLE_PLANNERS), hybrid=False, **kw)
-    if learned:
-        results += evaluate(cfg, learned, hybrid=False, **kw) + evaluate(cfg, learned, hybrid=True, **kw)
+    results, missing = evaluate(cfg, list(TABLE_PLANNERS), hybrid=False, **kw), []
+    for scenario in as_list(cfg.eval.scenarios):
+        # an algorithm enters each scenario's table where it has a model (the baselines arrive one at a time)
+        learned = []
+        for name in LEARNED_POLICIES:
+            if default_model_path(name, run_config(cfg, scenario, 2)).is_file():
+                learned.append(name)
+            else:
+                missing.append(missing_model_message(name, run_config(cfg, scenario, 2)))
+        if learned:
+            one = copy.deepcopy(cfg)
+            one.eval["scenarios"] = [scenario]
+            results += evaluate(one, learned, hybrid=False, **kw) + evaluate(one, learned, hybrid=True, **kw)
     return results, missing
 
 

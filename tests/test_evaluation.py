@@ -223,7 +223,10 @@ def test_evaluate_says_which_shipped_model_is_missing():
     from hmasar_ti.policies import PolicyError
     cfg = load_config(None, ["device=cpu", "eval.maps=generated:2:0", "eval.episodes=2", "eval.agents=[2,7]",
                              "eval.scenarios=[alpha]"])
-    with pytest.raises(PolicyError, match=r"no shipped model for policy 'happo' in scenario alpha with 2 agents"):
-        evaluate(cfg, ["happo"], progress=False)
+    seven = load_config(None, ["device=cpu", "eval.maps=generated:2:0", "eval.episodes=2", "eval.agents=[7]",
+                               "eval.scenarios=[alpha]"])
+    # no team of 7 has a shipped model, whatever models/ holds
+    with pytest.raises(PolicyError, match=r"no shipped model for policy 'happo' in scenario alpha with 7 agents"):
+        evaluate(seven, ["happo"], progress=False)
     with pytest.raises(PolicyError, match=r"with 7 agents \(looked for .*hct_alpha_7a/model.pt\)"):
         evaluate(cfg, ["hct"], progress=False)     # hct has a 2-agent model; the 7-agent one is missing

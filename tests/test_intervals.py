@@ -73,6 +73,11 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch):
         trainer = Trainer(cfg, tmp_path / f"run_{scenario}", maps=room_maps(4, 0))
         trainer.run()
         trainer.export(models / f"mappo_{scenario}" / "model.pt", "last.pt")
+    # a model for one scenario only enters that scenario's table
+    happo = Trainer(small_cfg("happo", "env.scenario=beta", "train.total_steps=256", "train.num_envs=8",
+                              "algo.rollout_steps=8"), tmp_path / "run_happo", maps=room_maps(4, 0))
+    happo.run()
+    happo.export(models / "happo_beta" / "model.pt", "last.pt")
     monkeypatch.setattr(checkpoint, "MODELS_DIR", models)
     out = tmp_path / "tables.json"
     rc = evaluate_script.main(["--tables", "--no-progress", "--seeds", "2", "--out", str(out), "env.map_size=20",
@@ -87,6 +92,8 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch):
     assert row["seeds"] == 2 and row["episodes"] == 12 and len(row["SR_ci"]) == 2
     assert row["SR_ci"][0] <= row["SR"] <= row["SR_ci"][1]
     assert any("hct" in m for m in data["left_out"])          # no hct model in this models folder
+    assert ("happo", "beta") in names and ("happo+hybrid", "beta") in names and ("happo", "alpha") not in names
+    assert any("'happo' in scenario alpha" in m for m in data["left_out"])
 
 
 def test_tables_refuses_the_flags_it_would_ignore(capsys):
