@@ -30,5 +30,14 @@ def get_algorithm(name: str) -> type:
         raise KeyError(f"unknown algorithm {name!r}; registered: {', '.join(sorted(ALGORITHMS)) or 'none'}") from None
 
 
+def load_actors(actors, saved: list, source: str) -> None:
+    """`algo.init_from`'s actors: `saved` (state dicts) into `actors`, one each, or one saved actor into all."""
+    if len(saved) not in (1, len(actors)):
+        raise ValueError(f"init_from {source}: it holds {len(saved)} actors; this run has {len(actors)} "
+                         f"(a checkpoint with one actor may initialise them all)")
+    for i, actor in enumerate(actors):
+        actor.load_state_dict(saved[i if len(saved) > 1 else 0])
+
+
 # the built-in algorithms register themselves on import (after `register` exists)
 from . import happo, imitate, mappo, masac  # noqa: E402,F401

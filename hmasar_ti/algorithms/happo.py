@@ -37,7 +37,7 @@ import torch.nn as nn
 
 from ..network import Actor, Critic, sample_categorical, stacked_logits, team_state
 from ..precision import autocast, resolve_precision
-from . import register
+from . import load_actors, register
 from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize,
                      update_factor, weighted_advantage)
 from .rollout import Rollout
@@ -355,12 +355,7 @@ class HAPPO:
         """Start from another run's networks (`algo.init_from`): actors (one may initialise all N) and
         critic and value normaliser; the optimisers stay fresh. `state` is a checkpoint's algo_state, or
         {"actors": [...]} from a model checkpoint (then the critic stays fresh)."""
-        actors = state["actors"]
-        if len(actors) not in (1, len(self.actors)):
-            raise ValueError(f"init_from {source}: it holds {len(actors)} actors; this run has {len(self.actors)} "
-                             f"(a checkpoint with one actor may initialise them all)")
-        for i, actor in enumerate(self.actors):
-            actor.load_state_dict(actors[i if len(actors) > 1 else 0])
+        load_actors(self.actors, state["actors"], source)
         critic = state.get("critic")
         if critic is not None:
             try:

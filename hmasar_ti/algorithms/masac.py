@@ -29,7 +29,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..network import NUM_ACTIONS, Actor, MixerTrunk, layer_init, sample_categorical
-from . import register
+from . import load_actors, register
 from .rollout import Rollout
 
 
@@ -119,12 +119,7 @@ class MASAC:
         """`algo.init_from`: the actors from another run (one shared actor, imitate's, may initialise all N);
         the critics, targets and temperatures stay fresh (an on-policy V cannot start a Q), so they are fitted
         alone for algo.critic_warmup_steps gradient steps before the first actor step moves the warm start."""
-        actors = state["actors"]
-        if len(actors) not in (1, len(self.actors)):
-            raise ValueError(f"init_from {source}: it holds {len(actors)} actors; this run has {len(self.actors)} "
-                             f"(a checkpoint with one actor may initialise them all)")
-        for i, actor in enumerate(self.actors):
-            actor.load_state_dict(actors[i if len(actors) > 1 else 0])
+        load_actors(self.actors, state["actors"], source)
 
     # ------------------------------------------------------------------ acting
     def _logits(self, obs: torch.Tensor) -> torch.Tensor:
