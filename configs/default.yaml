@@ -73,6 +73,7 @@ algo:
   value_epochs: 2         # passes over each rollout of the critic's value loss (imitate); the PPO family uses ppo_epochs
   # masac only (discrete multi-agent soft actor-critic)
   buffer_size: 10000      # replay capacity in environment steps (each holds N agents' transitions), kept on the simulator's device
+  replay_in_checkpoint: true  # false: last.pt leaves the replay out (MBs instead of hundreds of MBs: a resume state that can be committed); a resumed run refills it to learning_starts before its next gradient step
   replay_half: true       # store replayed observations as float16 (halves memory; tau loses ~1e-4) | false: float32
   batch_size: 256         # transitions per gradient step
   updates_per_iteration: 16  # gradient steps after each rollout of rollout_steps x num_envs environment steps

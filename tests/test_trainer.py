@@ -142,6 +142,29 @@ def test_resume_state_holds_no_scratch_and_is_small(tmp_path):
     assert {"known", "last_seen", "agent_pos", "target_pos"} <= set(saved)
 
 
+def test_masac_resume_state_without_its_replay_refills_before_it_learns_again(tmp_path):
+    # 8 envs x 8 steps = 64 transitions per iteration, 2 gradient steps per iteration from 128 on
+    maps = room_maps(8, 2)
+    common = ("algo.learning_starts=128", "algo.replay_in_checkpoint=false")
+    first = Trainer(tiny_cfg("masac", "train.total_steps=192", *common), tmp_path / "r", maps=maps)
+    first.run()
+    assert first.algo.critic_steps == 4                                # iterations 2 and 3
+    state = load_checkpoint(tmp_path / "r" / "last.pt")["algo_state"]
+    assert state["replay"] is None and state["env_steps"] == 192
+    resumed = Trainer(tiny_cfg("masac", "train.total_steps=384", *common), tmp_path / "r", maps=maps, resume=True)
+    assert resumed.algo.replay.size == 0 and resumed.algo.critic_steps == 4
+    params = resumed.algo.parameters_vector()
+    resumed.run()
+    # iteration 4 refills 64 < 128 transitions and waits; iterations 5 and 6 learn (2 steps each)
+    assert resumed.algo.critic_steps == 8, resumed.algo.critic_steps
+    assert resumed.algo.replay.size == 192
+    assert not torch.equal(params, resumed.algo.parameters_vector())
+    # with the default the replay is in the state, and the resumed run goes on learning at once
+    kept = Trainer(tiny_cfg("masac", "train.total_steps=192", "algo.learning_starts=128"), tmp_path / "k", maps=maps)
+    kept.run()
+    assert load_checkpoint(tmp_path / "k" / "last.pt")["algo_state"]["replay"]["size"] == 192
+
+
 def test_curriculum_window_takes_only_episodes_started_in_the_stage(tmp_path):
     # an episode running at a step-up keeps the old stage's step limit: its return is not the new stage's
     trainer = Trainer(tiny_cfg("hct", "train.total_steps=100000", "curriculum.patience=1", "curriculum.window=0"),

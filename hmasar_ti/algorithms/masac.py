@@ -8,6 +8,9 @@
 - One entropy temperature alpha_i per agent, tuned towards target_entropy_ratio * log 4.
 - Replay buffer on the simulator's device; every iteration the trainer's rollout is appended and
   algo.updates_per_iteration gradient steps follow, all agents at once.
+- algo.replay_in_checkpoint: false leaves the buffer out of last.pt (a few MB instead of hundreds, so a
+  long run's resume state can be committed); a resumed run then refills it to algo.learning_starts
+  transitions before its next gradient step.
 - Warm start (algo.init_from, the imitation actor): the actors start from it, the critics fresh, and the
   first algo.critic_warmup_steps gradient steps move the critics only, so that the first policy step
   follows a fitted Q instead of a random one.
@@ -157,7 +160,10 @@ class MASAC:
         self.replay.add(buf.obs.view(T * E, N, S, S), buf.actions.view(T * E, N), buf.rewards.view(T * E, N),
                         buf.next_observations().view(T * E, N, S, S), terminal.view(T * E))
         self.env_steps += T * E
-        if self.env_steps < a.learning_starts or a.updates_per_iteration == 0:
+        # the size test matters after a resume from a state without its replay (algo.replay_in_checkpoint:
+        # false): the buffer refills before the updates go on; in a fresh run size = env_steps up to capacity
+        if (self.env_steps < a.learning_starts or self.replay.size < min(a.learning_starts, self.replay.capacity)
+                or a.updates_per_iteration == 0):
             return {}
         sums: dict[str, float] = {}
         for _ in range(a.updates_per_iteration):
@@ -229,7 +235,8 @@ class MASAC:
                 "log_alpha": self.log_alpha.detach().clone(),
                 "actor_opts": [opt.state_dict() for opt in self.actor_opts],
                 "q_opt": self.q_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
-                "replay": self.replay.state_dict(), "env_steps": self.env_steps, "critic_steps": self.critic_steps}
+                "replay": self.replay.state_dict() if self.cfg.algo.replay_in_checkpoint else None,
+                "env_steps": self.env_steps, "critic_steps": self.critic_steps}
 
     def load_state_dict(self, state: dict) -> None:
         for actor, sd in zip(self.actors, state["actors"], strict=True):
@@ -242,7 +249,8 @@ class MASAC:
             opt.load_state_dict(sd)
         self.q_opt.load_state_dict(state["q_opt"])
         self.alpha_opt.load_state_dict(state["alpha_opt"])
-        self.replay.load_state_dict(state["replay"])
+        if state.get("replay") is not None:    # else written with algo.replay_in_checkpoint: false: it refills
+            self.replay.load_state_dict(state["replay"])
         self.env_steps = int(state["env_steps"])
         self.critic_steps = int(state.get("critic_steps", 0))   # absent in states written before the warm-up existed
 
