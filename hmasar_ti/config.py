@@ -143,6 +143,7 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "algo.huber_delta": _float_range(0.0, open_lo=True),
     "algo.value_clip": _float_range(0.0, open_lo=True),
     "algo.entropy_coef": _float_range(0.0),
+    "algo.finish_bonus": _float_range(0.0),
     "algo.max_grad_norm": _float_range(0.0, open_lo=True),
     "algo.lr": _float_range(0.0, 1.0, open_lo=True),
     "algo.critic_lr": _float_range(0.0, 1.0, open_lo=True),

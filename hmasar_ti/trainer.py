@@ -159,6 +159,10 @@ class Trainer:
         """T env steps into self.buf, straight from the env's tensors."""
         env, buf, algo = self.env, self.buf, self.algo
         observe = getattr(algo, "observe", None)
+        # algo.finish_bonus (not in the paper): a success at step t also pays finish_bonus x (max_steps - t) to
+        # every agent, about the exploration reward the ended episode forgoes, so that finding the last target
+        # early is not a loss of return (README, "The finish bonus")
+        finish_bonus, max_steps = float(self.cfg.algo.finish_bonus), int(self.cfg.env.max_steps)
         for t in range(buf.rewards.shape[0]):
             obs = env.obs                                                   # (E, N, S, S) env's buffer
             buf.obs[t].copy_(obs)
@@ -171,6 +175,9 @@ class Trainer:
             if observe is not None:
                 observe(t, reward, done, info)                              # e.g. imitate's probe statistics
             buf.rewards[t].copy_(reward)                                    # (E, N)
+            if finish_bonus:   # the learning signal only: the metrics and the curriculum keep SPEC 3's reward
+                won = info.episode_success & done                           # (E,)
+                buf.rewards[t].add_((finish_bonus * (max_steps - info.episode_steps) * won).unsqueeze(1))
             buf.dones[t].copy_(done)                                        # (E,)
             buf.truncated[t].copy_(info.truncated)                          # (E,)
             buf.final_obs[t].copy_(info.final_obs)                          # (E, N, S, S)

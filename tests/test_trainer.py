@@ -165,6 +165,37 @@ def test_masac_resume_state_without_its_replay_refills_before_it_learns_again(tm
     assert load_checkpoint(tmp_path / "k" / "last.pt")["algo_state"]["replay"]["size"] == 192
 
 
+def test_finish_bonus_pays_the_remaining_steps_at_a_success_and_only_to_the_learning_signal(tmp_path):
+    bonus = 0.5
+    t = Trainer(small_cfg("mappo", f"algo.finish_bonus={bonus}"), tmp_path, maps=room_maps(8, 2))
+    seen = []                                  # what the env returned at each step of the rollout
+    step = t.env.step
+
+    def recording_step(actions):
+        out = step(actions)
+        _, reward, done, info = out
+        seen.append((reward.clone(), done.clone(), info.episode_success.clone(), info.episode_steps.clone()))
+        return out
+
+    t.env.step = recording_step
+    t.collect()
+    max_steps = t.cfg.env.max_steps
+    wins = 0
+    running = torch.zeros(t.cfg.train.num_envs)            # SPEC 3 returns of the running episodes (mean over agents)
+    ended_returns = 0.0
+    for i, (reward, done, success, steps) in enumerate(seen):
+        won = success & done
+        wins += int(won.sum())
+        expected = reward + (bonus * (max_steps - steps) * won).unsqueeze(1)
+        assert torch.equal(t.buf.rewards[i], expected), i
+        running += reward.mean(1)
+        ended_returns += float((running.double() * done.double()).sum())
+        running.masked_fill_(done, 0.0)
+    assert wins > 0                           # random play on these maps finds the one target within the rollout
+    # the metrics (and the curriculum) keep SPEC 3's reward: the ended episodes' returns hold no bonus
+    assert float(t.stats[1]) == pytest.approx(ended_returns, rel=1e-6)
+
+
 def test_curriculum_window_takes_only_episodes_started_in_the_stage(tmp_path):
     # an episode running at a step-up keeps the old stage's step limit: its return is not the new stage's
     trainer = Trainer(tiny_cfg("hct", "train.total_steps=100000", "curriculum.patience=1", "curriculum.window=0"),
