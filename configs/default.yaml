@@ -62,7 +62,7 @@ algo:
   rollout_steps: 32       # environment steps per environment collected per iteration
   value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
   team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
-  finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (the exploration reward a finished episode forgoes; README "The finish bonus"); 0 = SPEC 3's reward alone
+  finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (no less than the exploration reward a finished episode forgoes; README "The finish bonus"); 0 = SPEC 3's reward alone
   # imitate only (DAgger warm start, hmasar_ti/algorithms/imitate.py)
   teacher: coordinated    # the planner imitated (any registered planner name)
   teacher_decay: 20       # iterations over which the teacher's share of the acting decays linearly from 1 to teacher_floor

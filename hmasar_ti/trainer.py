@@ -160,8 +160,8 @@ class Trainer:
         env, buf, algo = self.env, self.buf, self.algo
         observe = getattr(algo, "observe", None)
         # algo.finish_bonus (not in the paper): a success at step t also pays finish_bonus x (max_steps - t) to
-        # every agent, about the exploration reward the ended episode forgoes, so that finding the last target
-        # early is not a loss of return (README, "The finish bonus")
+        # every agent, no less than the exploration reward the ended episode forgoes, so that finding the last
+        # target early is not a loss of return (README, "The finish bonus")
         finish_bonus, max_steps = float(self.cfg.algo.finish_bonus), int(self.cfg.env.max_steps)
         for t in range(buf.rewards.shape[0]):
             obs = env.obs                                                   # (E, N, S, S) env's buffer
