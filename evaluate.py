@@ -24,7 +24,7 @@ from pathlib import Path
 from hmasar_ti.config import CONFIG_DIR, ConfigError, load_config
 from hmasar_ti.env import EnvError
 from hmasar_ti.evaluation import (EvaluationError, evaluate, evaluate_tables, format_paper_tables, format_tables,
-                                  plot_agents, read_json, write_json)
+                                  plot_agents, read_json, tables_from_files, write_json)
 from hmasar_ti.maps import MapError
 from hmasar_ti.policies import POLICIES, PolicyError
 from hmasar_ti.runtime import DeviceError
@@ -76,6 +76,9 @@ def main(argv=None) -> int:
     p.add_argument("--replot", nargs="+", metavar="JSON",
                    help="draw the SR/ASC-against-agents plots again from results files that --out wrote (several "
                         "files are drawn together, e.g. one per scenario), to --plot PREFIX; evaluates nothing")
+    p.add_argument("--tables-from", nargs="+", metavar="JSON",
+                   help="print Tables I and II from results files that --out wrote (one per model, say), each "
+                        "(policy, scenario) from one file and a scenario's rows from one setting; evaluates nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. eval.agents=[2,3,4,5]")
     args = p.parse_intermixed_args(argv)   # overrides may come before and after the options
@@ -93,6 +96,15 @@ def main(argv=None) -> int:
             return 2
         for path in written:
             print(f"wrote {path}")
+        return 0
+    if args.tables_from:
+        if args.tables or args.policy or args.replot:
+            p.error("--tables-from JSON... prints the tables from files: give neither --policy, --tables nor --replot")
+        try:
+            print(format_paper_tables(tables_from_files(args.tables_from)))
+        except EvaluationError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         return 0
     if bool(args.tables) == bool(args.policy):
         p.error("give --policy NAME[,NAME...] or --tables (not both)")

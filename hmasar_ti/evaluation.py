@@ -540,10 +540,7 @@ def write_json(results: Sequence[RunResult], path: str | os.PathLike, cfg: Confi
     return path
 
 
-def read_json(path: str | os.PathLike) -> list[RunResult]:
-    """The results of a file that write_json wrote, with their metrics and intervals as stored (for plotting
-    them again, or together with another file's); an EvaluationError names the file and what is wrong."""
-    path = Path(path)
+def _result_rows(path: Path) -> list[dict]:
     try:
         payload = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -551,6 +548,14 @@ def read_json(path: str | os.PathLike) -> list[RunResult]:
     rows = payload.get("results") if isinstance(payload, dict) else None
     if not isinstance(rows, list):
         raise EvaluationError(f"results file {path} has no 'results' list (it was not written by evaluate.py --out)")
+    return rows
+
+
+def read_json(path: str | os.PathLike) -> list[RunResult]:
+    """The results of a file that write_json wrote, with their metrics and intervals as stored (for plotting
+    them again, or together with another file's); an EvaluationError names the file and what is wrong."""
+    path = Path(path)
+    rows = _result_rows(path)
     out = []
     for i, row in enumerate(rows):
         missing = [k for k in ("policy", "scenario", "agents", "episodes", "SR", "ASC", "episode_steps",
@@ -567,6 +572,34 @@ def read_json(path: str | os.PathLike) -> list[RunResult]:
                              success, float(row.get("wall_s", 0.0)),
                              metrics=metrics, seeds=int(row.get("seeds", 1))))
     return out
+
+
+def tables_from_files(paths: Sequence[str | os.PathLike]) -> list[RunResult]:
+    """The 2-agent rows of results files (evaluate.py --out, e.g. one per model) for format_paper_tables,
+    so that Tables I and II can be assembled from evaluations already made. Each (policy, scenario) must
+    come from one file, and the rows of a scenario from one setting (maps, seed, step limit, episodes,
+    seeds per map); an EvaluationError names the files otherwise."""
+    results, source, setting = [], {}, {}
+    for path in map(Path, paths):
+        for result, row in zip(read_json(path), _result_rows(path), strict=True):
+            if result.agents != 2:
+                continue
+            key = (result.policy, result.scenario)
+            if key in source:
+                raise EvaluationError(f"{result.policy} in scenario {result.scenario} is in both {source[key]} and "
+                                      f"{path}: give one of them")
+            source[key] = path
+            this = {"maps": row.get("maps"), "seed": row.get("seed"), "max_steps": row.get("max_steps"),
+                    "episodes": result.episodes, "seeds": result.seeds}
+            first, first_path = setting.setdefault(result.scenario, (this, path))
+            if this != first:
+                diff = ", ".join(f"{k} {this[k]!r} against {first[k]!r}" for k in this if this[k] != first[k])
+                raise EvaluationError(f"scenario {result.scenario}: {path} and {first_path} were not evaluated alike "
+                                      f"({diff}); a table's rows must share maps, seed, step limit and episodes")
+            results.append(result)
+    if not results:
+        raise EvaluationError(f"none of {', '.join(map(str, paths))} holds 2-agent results")
+    return results
 
 
 def plot_agents(results: Sequence[RunResult], prefix: str | os.PathLike) -> list[Path]:

@@ -56,7 +56,7 @@ def test_metric_intervals_and_differs():
     assert differs((1, 2), (2.5, 3)) and not differs((1, 2), (1.5, 3))
 
 
-def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch):
+def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch, capsys):
     """--tables runs the planners and every algorithm with a model, both scenarios, and prints the paper's rows."""
     import evaluate as evaluate_script
     from hmasar_ti import checkpoint
@@ -94,6 +94,26 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch):
     assert any("hct" in m for m in data["left_out"])          # no hct model in this models folder
     assert ("happo", "beta") in names and ("happo+hybrid", "beta") in names and ("happo", "alpha") not in names
     assert any("'happo' in scenario alpha" in m for m in data["left_out"])
+    printed = capsys.readouterr().out
+    printed = printed[printed.index("Table I"):]                  # after Taichi's banner
+    # --tables-from assembles the same tables from files, here one per scenario
+    files = {}
+    for scenario in ("alpha", "beta"):
+        files[scenario] = tmp_path / f"{scenario}.json"
+        files[scenario].write_text(json.dumps({"results": [r for r in data["results"] if r["scenario"] == scenario]}))
+    assert evaluate_script.main(["--tables-from", str(files["alpha"]), str(files["beta"])]) == 0
+    assembled = capsys.readouterr().out
+    assert assembled.strip() and assembled.strip() == printed.split("\n\nleft out:")[0].strip()
+    # the same row twice, or rows of one scenario from different settings, are refused with the files named
+    assert evaluate_script.main(["--tables-from", str(files["alpha"]), str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "in scenario alpha is in both" in err and str(out) in err
+    other = [dict(r, seed=7) for r in data["results"] if r["scenario"] == "beta" and r["policy"] == "happo"]
+    rest = [r for r in data["results"] if r["scenario"] == "beta" and r["policy"] != "happo"]
+    (tmp_path / "happo7.json").write_text(json.dumps({"results": other}))
+    (tmp_path / "rest.json").write_text(json.dumps({"results": rest}))
+    assert evaluate_script.main(["--tables-from", str(tmp_path / "rest.json"), str(tmp_path / "happo7.json")]) == 2
+    assert "not evaluated alike (seed 7 against 0)" in capsys.readouterr().err
 
 
 def test_tables_refuses_the_flags_it_would_ignore(capsys):
