@@ -540,7 +540,9 @@ def write_json(results: Sequence[RunResult], path: str | os.PathLike, cfg: Confi
     return path
 
 
-def _result_rows(path: Path) -> list[dict]:
+def _read_results(path: Path) -> list[tuple[RunResult, dict]]:
+    """Each result of a file that write_json wrote, with its raw row (which also keeps the evaluation
+    setting: maps, seed, max_steps); an EvaluationError names the file and what is wrong."""
     try:
         payload = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -548,14 +550,6 @@ def _result_rows(path: Path) -> list[dict]:
     rows = payload.get("results") if isinstance(payload, dict) else None
     if not isinstance(rows, list):
         raise EvaluationError(f"results file {path} has no 'results' list (it was not written by evaluate.py --out)")
-    return rows
-
-
-def read_json(path: str | os.PathLike) -> list[RunResult]:
-    """The results of a file that write_json wrote, with their metrics and intervals as stored (for plotting
-    them again, or together with another file's); an EvaluationError names the file and what is wrong."""
-    path = Path(path)
-    rows = _result_rows(path)
     out = []
     for i, row in enumerate(rows):
         missing = [k for k in ("policy", "scenario", "agents", "episodes", "SR", "ASC", "episode_steps",
@@ -568,10 +562,16 @@ def read_json(path: str | os.PathLike) -> list[RunResult]:
             steps < int(row.get("max_steps", 250))
         metrics = {k: (tuple(v) if isinstance(v, list) else v) for k, v in row.items()
                    if k in {"SR", "ASC", "VSC", "AFT", "VFT", "SR_ci", "ASC_ci", "AFT_ci"}}
-        out.append(RunResult(row["policy"], row["scenario"], int(row["agents"]), int(row["episodes"]), steps, found,
-                             success, float(row.get("wall_s", 0.0)),
-                             metrics=metrics, seeds=int(row.get("seeds", 1))))
+        out.append((RunResult(row["policy"], row["scenario"], int(row["agents"]), int(row["episodes"]), steps, found,
+                              success, float(row.get("wall_s", 0.0)),
+                              metrics=metrics, seeds=int(row.get("seeds", 1))), row))
     return out
+
+
+def read_json(path: str | os.PathLike) -> list[RunResult]:
+    """The results of a file that write_json wrote, with their metrics and intervals as stored (for plotting
+    them again, or together with another file's); an EvaluationError names the file and what is wrong."""
+    return [result for result, _ in _read_results(Path(path))]
 
 
 def tables_from_files(paths: Sequence[str | os.PathLike]) -> list[RunResult]:
@@ -581,7 +581,7 @@ def tables_from_files(paths: Sequence[str | os.PathLike]) -> list[RunResult]:
     seeds per map); an EvaluationError names the files otherwise."""
     results, source, setting = [], {}, {}
     for path in map(Path, paths):
-        for result, row in zip(read_json(path), _result_rows(path), strict=True):
+        for result, row in _read_results(path):
             if result.agents != 2:
                 continue
             key = (result.policy, result.scenario)

@@ -183,24 +183,17 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
         if flags[0, e]:
             episode[e] = ti.cast(next_episode[0], ti.i32)
             next_episode[0] += 1
-    # the auto-reset, masked (no host read of `done` decides whether it runs), and the observation
-    if ti.static(per_env):
-        for e in range(step.shape[0]):
-            if flags[0, e]:
-                restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, known_flat, last_seen_flat,
-                        episode, step, found, spawned, step_limit, known_free, agent_pos, history, target_pos, view_r,
-                        sight, new_cells, freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo,
-                        limit_hi, inv_stale, num_agents, num_targets, height, width, ring, num_disc, alpha,
-                        keep_final)
+    # the auto-reset, masked (no host read of `done` decides whether it runs), and the observation: on the
+    # CPU in the same thread as its environment's restart, on CUDA one thread per element afterwards
+    for e in range(step.shape[0]):
+        if flags[0, e]:
+            restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, known_flat, last_seen_flat,
+                    episode, step, found, spawned, step_limit, known_free, agent_pos, history, target_pos, view_r,
+                    sight, new_cells, freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo,
+                    limit_hi, inv_stale, num_agents, num_targets, height, width, ring, num_disc, alpha, keep_final)
+        if ti.static(per_env):
             write_env_observation(obs, obs64, known_flat, last_seen_flat, value_table, step, agent_pos, history, e,
                                   stale_steps, inv_stale, num_agents, height, width, ring)
-    else:
-        for e in range(step.shape[0]):
-            if flags[0, e]:
-                restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, known_flat, last_seen_flat,
-                        episode, step, found, spawned, step_limit, known_free, agent_pos, history, target_pos, view_r,
-                        sight, new_cells, freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo,
-                        limit_hi, inv_stale, num_agents, num_targets, height, width, ring, num_disc, alpha,
-                        keep_final)
+    if ti.static(not per_env):
         write_observation(obs, obs64, known_flat, last_seen_flat, value_table, step, agent_pos, history, stale_steps,
                           inv_stale, num_agents, height, width, ring, cell_threads)

@@ -110,8 +110,8 @@ def test_clipped_surrogate_is_a_mean():
     old = torch.zeros(5)
     assert clipped_surrogate(old + ratios.log(), old, ms, 0.2).item() == pytest.approx(-0.42, abs=1e-6)
     stats = policy_stats(old + ratios.log(), old, 0.2)
-    assert stats["clip_fraction"] == pytest.approx(4 / 5)   # 1.5, 0.5, 1.5, 0.5 lie outside [0.8, 1.2]
-    assert stats["approx_kl"] > 0
+    assert stats["clip_fraction"].item() == pytest.approx(4 / 5)   # 1.5, 0.5, 1.5, 0.5 lie outside [0.8, 1.2]
+    assert stats["approx_kl"].item() > 0
 
 
 def test_huber():

@@ -38,7 +38,7 @@ import torch.nn as nn
 from ..network import Actor, Critic, sample_categorical, stacked_logits, team_state
 from ..precision import autocast, resolve_precision
 from . import load_actors, register
-from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize,
+from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize, policy_stats,
                      update_factor, weighted_advantage)
 from .rollout import Rollout
 from .value_norm import ValueNorm
@@ -263,11 +263,10 @@ class HAPPO:
                 logp, entropy = actor.evaluate_actions(obs[s:e], actions[s:e])         # (c,), (c,) fp32
             L_policy = clipped_surrogate(logp, old_logp[s:e], M[s:e], a.clip)          # eq. 9
             with torch.no_grad():
-                logratio = logp - old_logp[s:e]
                 diag.add("policy_loss", L_policy)
                 diag.add("entropy", entropy.mean())
-                diag.add("approx_kl", ((logratio.exp() - 1) - logratio).mean())        # CleanRL's k3 estimator
-                diag.add("clip_fraction", ((logratio.exp() - 1.0).abs() > a.clip).float().mean())
+                for name, value in policy_stats(logp, old_logp[s:e], a.clip).items():
+                    diag.add(name, value)
                 if agent is not None:
                     diag.add(f"entropy_agent_{agent}", entropy.mean())
             return L_policy - a.entropy_coef * entropy.mean()

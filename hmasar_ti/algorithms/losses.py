@@ -89,13 +89,14 @@ def clipped_surrogate(logp_new: torch.Tensor, logp_old: torch.Tensor, weighted_a
     return -torch.min(surr_unclipped, surr_clipped).mean()
 
 
-def policy_stats(logp_new: torch.Tensor, logp_old: torch.Tensor, clip: float) -> dict[str, float]:
-    """Diagnostics for the log (CleanRL): approximate KL(old || new) and the share of clipped ratios."""
+def policy_stats(logp_new: torch.Tensor, logp_old: torch.Tensor, clip: float) -> dict[str, torch.Tensor]:
+    """Diagnostics for the log, as device scalars (no host sync): CleanRL's k3 estimate of KL(old || new)
+    and the share of ratios outside [1 - clip, 1 + clip]."""
     with torch.no_grad():
         logratio = logp_new - logp_old
         ratio = logratio.exp()
-        return {"approx_kl": float(((ratio - 1) - logratio).mean()),
-                "clip_fraction": float(((ratio - 1.0).abs() > clip).float().mean())}
+        return {"approx_kl": ((ratio - 1) - logratio).mean(),
+                "clip_fraction": ((ratio - 1.0).abs() > clip).float().mean()}
 
 
 def explained_variance(predicted: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
