@@ -48,7 +48,8 @@ algo:
   micro_batch: 512
   critic_input: team
   batched_act: auto
-  init_from: runs/imitate2_beta/last.pt
+  init_from: runs/imitate3_beta_it620.pt
+  init_team_size: same
   normalize_advantages: true
   share_actor: false
   sequential: true
@@ -56,6 +57,7 @@ algo:
   rollout_steps: 32
   value_norm: true
   team_reward: false
+  finish_bonus: 1.0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
@@ -65,6 +67,7 @@ algo:
   probe_envs: 8
   value_epochs: 2
   buffer_size: 10000
+  replay_in_checkpoint: true
   replay_half: true
   batch_size: 256
   updates_per_iteration: 16
@@ -73,6 +76,7 @@ algo:
   alpha_lr: 0.0003
   init_alpha: 0.2
   target_entropy_ratio: 0.5
+  critic_warmup_steps: 0
 network:
   conv_channels:
   - 8
@@ -86,16 +90,16 @@ curriculum:
   enabled: true
   e_min: 10
   e_max: 250
-  e_start: 10
+  e_start: 250
   patience: 200
   window: 128
   reset_best_on_step: true
 train:
-  name: hct_ft_e10_beta
-  total_steps: 20000000
-  max_wall_s: 3400
+  name: ft_hct_bonus_beta
+  total_steps: 204800
+  max_wall_s: 0
   num_envs: 64
-  seed: 1
+  seed: 5
   log_every: 1
   checkpoint_every: 10
   torch_threads: 1
