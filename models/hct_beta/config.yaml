@@ -57,7 +57,7 @@ algo:
   rollout_steps: 32
   value_norm: true
   team_reward: false
-  finish_bonus: 1.0
+  finish_bonus: 0.0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
@@ -90,12 +90,12 @@ curriculum:
   enabled: true
   e_min: 10
   e_max: 250
-  e_start: 250
+  e_start: 10
   patience: 200
   window: 128
   reset_best_on_step: true
 train:
-  name: ft_hct_bonus_beta
+  name: ft_hct_beta
   total_steps: 204800
   max_wall_s: 0
   num_envs: 64
