@@ -62,13 +62,12 @@ def main() -> None:
     team = torch.empty(num_envs, cells)  # (E, H*W)
     target = torch.empty_like(obs).view(num_envs, num_agents, cells)  # (E, N, H*W)
 
-    ops = {
-        "fused step (whole)": step,
+    route = {  # random codes: the cost of these operations does not depend on the values
         "codes uint8 -> int64": lambda: index.copy_(codes.view(-1)),
         "table lookup (index_select)": lambda: torch.index_select(table, 0, index, out=team.view(-1)),
         "team map -> every agent (expand copy)": lambda: target.copy_(team.unsqueeze(1).expand_as(target)),
-        "fill_ of the observation (write bound)": lambda: target.fill_(0.5),
     }
+    ops = {"fused step (whole)": step, **route, "fill_ of the observation (write bound)": lambda: target.fill_(0.5)}
     for fn in ops.values():
         fn()
     medians = interleaved_medians(ops, args.repeats, args.steps, lambda: None)
@@ -79,8 +78,7 @@ def main() -> None:
     print("|---|---|")
     for name, seconds in medians.items():
         print(f"| {name} | {seconds * 1e3:.2f} |")
-    route = sum(medians[k] for k in list(ops)[1:4])
-    print(f"| the route's torch operations together | {route * 1e3:.2f} |")
+    print(f"| the route's torch operations together | {sum(medians[k] for k in route) * 1e3:.2f} |")
 
 
 if __name__ == "__main__":
