@@ -133,6 +133,7 @@ eval:                     # evaluate.py (SPEC 5, 8); the evaluation always runs 
   max_steps: 250          # env.max_steps of every evaluated episode
   seed: 0                 # seed of the evaluated episodes (episode i's randomness comes from (seed, i))
   num_envs: 250           # environments simulated at once (results do not depend on it)
+  temperature: 1.0        # learned policies draw actions from softmax(logits / temperature): 1 = the trained policy's own distribution (the paper), 0 = arg-max; planners ignore it
 
 hybrid:                   # the hybrid decision mechanism (SPEC 4), around learned policies by default
   repeat_count: 3         # an agent whose cell occurs this many times ...

@@ -156,7 +156,8 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
 
     Returns a `hmasar_ti.policies.LearnedPolicy` (reset(env), act(env) -> (E, N) actions drawn by
     roulette-wheel selection with the counter-based sampler of kernels/sampling.py, so results do not
-    depend on the batch size). `path` None takes the shipped model `models/<name>_<scenario>/model.pt`.
+    depend on the batch size), at cfg.eval.temperature (`greedy`: the arg-max). `path` None takes the
+    shipped model `models/<name>_<scenario>/model.pt`.
     Raises CheckpointError when the checkpoint was trained by another algorithm, or for another agent
     count or map size than `cfg` asks for."""
     from .policies import LearnedPolicy  # noqa: PLC0415 - policies imports this module lazily
@@ -175,7 +176,7 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
     if not shared and len(actors) != agents:
         raise CheckpointError(f"checkpoint {ckpt['path']} holds {len(actors)} actors for {agents} agents")
     policy = LearnedPolicy(cfg, logits_function(actors, shared), agents, name=name, source=ckpt["path"],
-                           greedy=greedy)
+                           greedy=greedy, temperature=float(_get(cfg, "eval.temperature")))
     policy.meta = ckpt.get("meta", {})
     return policy
 

@@ -214,6 +214,7 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "eval.max_steps": _int_range(1, 1_000_000),
     "eval.seed": _int_range(0, 2**32 - 1),
     "eval.num_envs": _int_range(1, 1_000_000),
+    "eval.temperature": _float_range(0.0, 100.0),
     "hybrid.repeat_count": _int_range(1, 64),
     "hybrid.window": _int_range(1, 64),
     "planner.rescue_replan": _choice("others", "any"),

@@ -532,7 +532,8 @@ def write_json(results: Sequence[RunResult], path: str | os.PathLike, cfg: Confi
     """{"results": [...], "config": ...} written atomically (tmp file, then os.replace)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    common = {"maps": cfg.eval.maps, "seed": cfg.eval.seed, "max_steps": cfg.eval.max_steps}
+    common = {"maps": cfg.eval.maps, "seed": cfg.eval.seed, "max_steps": cfg.eval.max_steps,
+              "temperature": cfg.eval.temperature}
     payload = {"results": [r.row(common) for r in results], "eval": cfg.eval.to_dict(), **(extra or {})}
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(payload, indent=1))
@@ -590,12 +591,14 @@ def tables_from_files(paths: Sequence[str | os.PathLike]) -> list[RunResult]:
                                       f"{path}: give one of them")
             source[key] = path
             this = {"maps": row.get("maps"), "seed": row.get("seed"), "max_steps": row.get("max_steps"),
-                    "episodes": result.episodes, "seeds": result.seeds}
+                    "episodes": result.episodes, "seeds": result.seeds,
+                    "temperature": row.get("temperature", 1.0)}
             first, first_path = setting.setdefault(result.scenario, (this, path))
             if this != first:
                 diff = ", ".join(f"{k} {this[k]!r} against {first[k]!r}" for k in this if this[k] != first[k])
                 raise EvaluationError(f"scenario {result.scenario}: {path} and {first_path} were not evaluated alike "
-                                      f"({diff}); a table's rows must share maps, seed, step limit and episodes")
+                                      f"({diff}); a table's rows must share maps, seed, step limit, episodes "
+                                      f"and temperature")
             results.append(result)
     if not results:
         raise EvaluationError(f"none of {', '.join(map(str, paths))} holds 2-agent results")

@@ -319,19 +319,25 @@ class LearnedPolicy(Policy):
 
     Actions are drawn by roulette-wheel selection from softmax(logits) with the counter-based hash
     of kernels/sampling.py (stream STREAM_POLICY_SAMPLE), so the draw of an agent depends only on
-    (seed, episode, step, agent) and its probabilities; `greedy` takes the arg-max instead. This is
-    the class a learned-policy loader is expected to return."""
+    (seed, episode, step, agent) and its probabilities. `temperature` T draws from softmax(logits / T)
+    instead (T = 1: the trained distribution; T = 0, or `greedy`: the arg-max). This is the class a
+    learned-policy loader is expected to return."""
 
     learned = True
 
     def __init__(self, cfg: Config, logits_fn: Callable[[torch.Tensor], torch.Tensor], num_agents: int,
-                 name: str = "learned", source: str | None = None, greedy: bool = False):
+                 name: str = "learned", source: str | None = None, greedy: bool = False,
+                 temperature: float = 1.0):
         super().__init__(cfg)
+        if not temperature >= 0.0:
+            raise PolicyError(f"policy {name!r}: temperature = {temperature!r}; expected a number >= 0 "
+                              f"(0 = arg-max, 1 = the trained distribution)")
         self.logits_fn = logits_fn
         self.num_agents = int(num_agents)
         self.name = name
         self.source = source
-        self.greedy = greedy
+        self.temperature = 0.0 if greedy else float(temperature)
+        self.greedy = self.temperature == 0.0
 
     def act(self, env) -> torch.Tensor:
         self._check(env)
@@ -343,7 +349,10 @@ class LearnedPolicy(Policy):
         if self.greedy:
             self.actions.copy_(logits.argmax(-1))
         else:
-            probs = torch.softmax(logits.float(), -1).contiguous()
+            logits = logits.float()
+            if self.temperature != 1.0:
+                logits = logits / self.temperature
+            probs = torch.softmax(logits, -1).contiguous()
             sampling.sample_categorical(probs, env.episode, env.step_count, self.active(env), self.actions,
                                         env.seed)
         return self.actions

@@ -230,3 +230,40 @@ def test_evaluate_says_which_shipped_model_is_missing():
         evaluate(seven, ["happo"], progress=False)
     with pytest.raises(PolicyError, match=r"with 7 agents \(looked for .*hct_alpha_7a/model.pt\)"):
         evaluate(cfg, ["hct"], progress=False)     # hct has a 2-agent model; the 7-agent one is missing
+
+
+def test_temperature_sharpens_and_flattens_a_learned_policy(maps):
+    """eval.temperature T draws from softmax(logits / T): T = 1 is the default draw bit for bit, T = 0 the
+    arg-max, a small T nearly the arg-max and a large T nearly uniform; T < 0 is refused with the key."""
+    from hmasar_ti.config import ConfigError
+    from hmasar_ti.env import SearchEnv
+    from hmasar_ti.policies import LearnedPolicy
+    preferred = torch.tensor([2.0, 0.0, 0.0, 0.0])   # softmax: 0.711 on action 0
+
+    def logits_fn(obs):
+        return preferred.expand(obs.shape[0], obs.shape[1], 4).clone()
+
+    def argmax_share(temperature, **kw):
+        cfg = make_cfg(*SMALL, f"eval.temperature={temperature}")
+        env = SearchEnv(cfg, maps, 6, seed=3, device="cpu")
+        env.reset()
+        policy = LearnedPolicy(cfg, logits_fn, 2, temperature=float(cfg.eval.temperature), **kw)
+        policy.reset(env)
+        drawn = []
+        for _ in range(30):
+            actions = policy.act(env).clone()
+            drawn.append(actions)
+            env.step(actions)
+        return torch.stack(drawn)
+
+    default = argmax_share(1.0)
+    assert torch.equal(default, argmax_share(1.0, greedy=False))
+    share = (default == 0).double().mean().item()
+    assert 0.6 < share < 0.82                                  # 360 draws at p = 0.711
+    assert (argmax_share(0.0) == 0).all() and (argmax_share(0.05) == 0).all()
+    assert (argmax_share(1.0, greedy=True) == 0).all()         # greedy overrides the temperature
+    assert (argmax_share(50.0) == 0).double().mean().item() < 0.4   # p = 0.26 at T = 50
+    with pytest.raises(ConfigError, match="eval.temperature"):
+        make_cfg("eval.temperature=-0.5")
+    with pytest.raises(PolicyError, match="temperature"):
+        LearnedPolicy(make_cfg(), logits_fn, 2, temperature=-1.0)

@@ -114,6 +114,10 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch, capsys):
     (tmp_path / "rest.json").write_text(json.dumps({"results": rest}))
     assert evaluate_script.main(["--tables-from", str(tmp_path / "rest.json"), str(tmp_path / "happo7.json")]) == 2
     assert "not evaluated alike (seed 7 against 0)" in capsys.readouterr().err
+    assert all(r["temperature"] == 1.0 for r in data["results"])   # the draw's temperature is kept per row
+    (tmp_path / "happo_t.json").write_text(json.dumps({"results": [dict(r, seed=0, temperature=0.5) for r in other]}))
+    assert evaluate_script.main(["--tables-from", str(tmp_path / "rest.json"), str(tmp_path / "happo_t.json")]) == 2
+    assert "temperature 0.5 against 1.0" in capsys.readouterr().err
 
 
 def test_tables_refuses_the_flags_it_would_ignore(capsys):
