@@ -114,6 +114,7 @@ def main() -> int:
                 ax_acc.plot([x for x, _ in acc], smooth([100 * a for _, a in acc], args.smooth), style,
                             color=colour, lw=1.2,
                             label=f"{label}: learner's own states, training maps" if first else None)
+    placed = []   # steps of the points labelled so far: a label near another one moves aside
     for label, steps, path in args.point:
         if label not in chains:
             p.error(f"--point {label!r}: no --chain has that label (labels: {', '.join(chains)})")
@@ -122,8 +123,10 @@ def main() -> int:
         lo, hi = res["SR_ci"]
         ax.errorbar([int(steps)], [res["SR"]], yerr=[[res["SR"] - lo], [hi - res["SR"]]], fmt="o", color=colour,
                     capsize=3, ms=5)
-        ax.annotate(f"{res['SR']:.1f}", (int(steps), res["SR"]), textcoords="offset points", xytext=(5, 4),
-                    fontsize=8, color=colour)
+        near = sum(abs(int(steps) - other) < 0.04 * max(int(x) for _, x, _ in args.point) for other in placed)
+        placed.append(int(steps))
+        ax.annotate(f"{res['SR']:.1f}", (int(steps), res["SR"]), textcoords="offset points",
+                    xytext=(5, 4 - 11 * near) if near % 2 == 0 else (-26, -14), fontsize=8, color=colour)
     for path, steps in args.accuracy:
         res = json.loads(Path(path).read_text())
         for who, marker in (("learner_acts", "s"), ("teacher_acts", "^")):

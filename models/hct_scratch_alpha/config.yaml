@@ -49,6 +49,7 @@ algo:
   critic_input: team
   batched_act: auto
   init_from: ''
+  init_team_size: same
   normalize_advantages: true
   share_actor: false
   sequential: true
@@ -56,6 +57,7 @@ algo:
   rollout_steps: 32
   value_norm: true
   team_reward: false
+  finish_bonus: 0.0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
@@ -65,6 +67,7 @@ algo:
   probe_envs: 8
   value_epochs: 2
   buffer_size: 10000
+  replay_in_checkpoint: true
   replay_half: true
   batch_size: 256
   updates_per_iteration: 16
@@ -73,6 +76,7 @@ algo:
   alpha_lr: 0.0003
   init_alpha: 0.2
   target_entropy_ratio: 0.5
+  critic_warmup_steps: 0
 network:
   conv_channels:
   - 8
