@@ -115,6 +115,7 @@ def main() -> int:
                             color=colour, lw=1.2,
                             label=f"{label}: learner's own states, training maps" if first else None)
     placed = []   # steps of the points labelled so far: a label near another one moves aside
+    near_steps = 0.04 * max((int(x) for _, x, _ in args.point), default=0)
     for label, steps, path in args.point:
         if label not in chains:
             p.error(f"--point {label!r}: no --chain has that label (labels: {', '.join(chains)})")
@@ -123,7 +124,7 @@ def main() -> int:
         lo, hi = res["SR_ci"]
         ax.errorbar([int(steps)], [res["SR"]], yerr=[[res["SR"] - lo], [hi - res["SR"]]], fmt="o", color=colour,
                     capsize=3, ms=5)
-        near = sum(abs(int(steps) - other) < 0.04 * max(int(x) for _, x, _ in args.point) for other in placed)
+        near = sum(abs(int(steps) - other) < near_steps for other in placed)
         placed.append(int(steps))
         ax.annotate(f"{res['SR']:.1f}", (int(steps), res["SR"]), textcoords="offset points",
                     xytext=(5, 4 - 11 * near) if near % 2 == 0 else (-26, -14), fontsize=8, color=colour)

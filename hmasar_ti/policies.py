@@ -337,7 +337,6 @@ class LearnedPolicy(Policy):
         self.name = name
         self.source = source
         self.temperature = 0.0 if greedy else float(temperature)
-        self.greedy = self.temperature == 0.0
 
     def act(self, env) -> torch.Tensor:
         self._check(env)
@@ -346,7 +345,7 @@ class LearnedPolicy(Policy):
         if logits.shape != (env.num_envs, env.num_agents, sampling.NUM_ACTIONS):
             raise PolicyError(f"policy {self.name!r}: logits of shape {tuple(logits.shape)}; expected "
                               f"({env.num_envs}, {env.num_agents}, {sampling.NUM_ACTIONS})")
-        if self.greedy:
+        if self.temperature == 0.0:
             self.actions.copy_(logits.argmax(-1))
         else:
             logits = logits.float()
