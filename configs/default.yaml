@@ -63,7 +63,9 @@ algo:
   value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
   team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
   finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (no less than the exploration reward a finished episode forgoes; README "The finish bonus"); 0 = SPEC 3's reward alone
-  # imitate only (DAgger warm start, hmasar_ti/algorithms/imitate.py)
+  kickstart_coef: 0.0     # not in the paper: hct, happo, happo_nc, mappo: weight lambda_0 of kickstarting (Schmitt et al. 2018), a term lambda_k x (-log pi(the teacher's target moves | o)) in every actor's loss, the teacher (algo.teacher, algo.imitation_target) labelling each rollout state; 0 = the paper's loss alone (README "Kickstarting")
+  kickstart_decay: 0      # iterations over which lambda_k falls linearly from kickstart_coef to 0; 0 = constant
+  # imitate (DAgger warm start, hmasar_ti/algorithms/imitate.py); teacher and imitation_target also kickstarting's
   teacher: coordinated    # the planner imitated (any registered planner name)
   teacher_decay: 20       # iterations over which the teacher's share of the acting decays linearly from 1 to teacher_floor
   teacher_floor: 0.0      # the teacher's share once the decay is over

@@ -144,6 +144,8 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "algo.value_clip": _float_range(0.0, open_lo=True),
     "algo.entropy_coef": _float_range(0.0),
     "algo.finish_bonus": _float_range(0.0),
+    "algo.kickstart_coef": _float_range(0.0, 1000.0),
+    "algo.kickstart_decay": _int_range(0),
     "algo.max_grad_norm": _float_range(0.0, open_lo=True),
     "algo.lr": _float_range(0.0, 1.0, open_lo=True),
     "algo.critic_lr": _float_range(0.0, 1.0, open_lo=True),

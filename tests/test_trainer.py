@@ -95,10 +95,12 @@ def _params(trainer) -> torch.Tensor:
 RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"],
                 # the belief teacher's tracker is planner state a resume must restore
                 "imitate+belief": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4",
-                                   "algo.teacher=belief"]}
+                                   "algo.teacher=belief"],
+                # kickstarting: the schedule's iteration and the teacher's planner state are in the resume state
+                "hct+kickstart": ["algo.kickstart_coef=1.0", "algo.kickstart_decay=4"]}
 
 
-@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief"])
+@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief", "hct+kickstart"])
 def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     maps = room_maps(8, 2)
     k = 6

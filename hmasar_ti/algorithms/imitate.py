@@ -32,17 +32,13 @@ from __future__ import annotations
 
 import torch
 
-from kernels import paths
-
 from ..network import sample_categorical
-from ..policies import make_policy
 from . import register
 from .happo import HAPPO, Diagnostics
 from .rollout import Rollout
+from .teacher import TeacherLabels, target_log_prob
 
 PROBE_WINDOW = 32      # iterations over which the learner-alone success rate is reported
-# planner state kept in a checkpoint (not its scratch); dotted: an attribute's tensor (the belief planner's tracker)
-TEACHER_TENSORS = ("state", "frontier", "stalest", "tracker.belief", "tracker.state")
 MARK_VALUES = (0.5, 1.0, -4.5, -5.5, -6.5, 5.5)                   # unknown, wall, own marks, teammate (SPEC 2)
 
 
@@ -112,29 +108,20 @@ class Imitate(HAPPO):
     def bind_env(self, env) -> None:
         """Called by the trainer once the env exists: the teacher plans on it, and the buffers are sized."""
         a = self.cfg.algo
+        if a.kickstart_coef:
+            raise ValueError(f"algo.kickstart_coef={a.kickstart_coef} is a term of the PPO family's actor loss "
+                             f"(hct, happo, happo_nc, mappo); imitate's loss is the imitation itself: set it to 0")
         self.env = env
-        try:
-            teacher = make_policy(a.teacher, self.cfg, hybrid=False)
-        except ValueError as exc:
-            raise ValueError(f"algo.teacher={a.teacher!r}: {exc}") from None
-        if getattr(teacher, "learned", False):
-            raise ValueError(f"algo.teacher={a.teacher!r} must be a planner")
-        teacher.reset(env)
-        self.teacher = teacher
-        self.has_goal = hasattr(teacher, "goal")      # then the path set is labelled (and reported) either way
-        self.set_target = self.has_goal and a.imitation_target == "path"
         T, E, N, S = a.rollout_steps, env.num_envs, env.num_agents, env.map_size
         dev = env.device
+        self.labels = TeacherLabels(self.cfg, env, T)
+        self.teacher = self.labels.teacher
+        self.set_target = self.labels.set_target
         if a.probe_envs >= E:
             raise ValueError(f"algo.probe_envs={a.probe_envs} must be below train.num_envs={E}: the other "
                              f"environments are where the teacher acts")
         self.probe = torch.zeros((E, 1), dtype=torch.bool, device=dev)
         self.probe[:a.probe_envs] = True                                   # (E, 1) learner-alone envs
-        self.targets = torch.zeros((T, E, N, 4), dtype=torch.uint8, device=dev)   # moves labelled good
-        self.teacher_actions = torch.zeros((T, E, N), dtype=torch.int64, device=dev)
-        self.moves = torch.zeros((E, N, 4), dtype=torch.uint8, device=dev)
-        self.scratch_dist = torch.zeros((E, N, S * S), dtype=torch.int32, device=dev)
-        self.scratch_queue = torch.zeros((E, N, S * S), dtype=torch.int32, device=dev)
         self.greedy = torch.zeros((T, E, N), dtype=torch.int64, device=dev)    # the learner's argmax when it acted
         # learner-alone episodes of the last PROBE_WINDOW iterations: episodes, successes, found
         self.probe_stats = torch.zeros((PROBE_WINDOW, 3), dtype=torch.float64, device=dev)
@@ -160,17 +147,7 @@ class Imitate(HAPPO):
             raise RuntimeError("imitate: bind_env(env) must be called before act (the Trainer does it)")
         if t is None:
             raise ValueError("imitate.act needs t, the rollout slot whose labels it writes")
-        env = self.env
-        teacher = self.teacher.act(env).long()                                      # (E, N)
-        self.teacher_actions[t].copy_(teacher)
-        if self.has_goal:
-            paths.shortest_moves(env.known, env.agent_pos, self.teacher.goal.contiguous(),
-                                 self.teacher.actions, self.scratch_dist, self.scratch_queue,
-                                 int(self.cfg.planner.avoid_agents), self.moves)
-            self.targets[t].copy_(self.moves)
-        else:
-            self.targets[t].zero_()
-            self.targets[t].scatter_(-1, teacher.unsqueeze(-1), 1)
+        teacher = self.labels.label(t)                                              # (E, N)
         logp_all = torch.log_softmax(self._logits(obs), -1)                        # (E, N, 4)
         self.greedy[t].copy_(logp_all.argmax(-1))
         learner = sample_categorical(logp_all.exp(), self.gen)                      # (E, N)
@@ -201,12 +178,7 @@ class Imitate(HAPPO):
         x = self.advantages(buf, diag)
         obs = x["obs"]                                                              # (B, N, S, S)
         S = obs.shape[-1]
-        teacher = self.teacher_actions.view(B, N)                                   # (B, N)
-        path_set = self.targets.view(B, N, 4).bool()                                # (B, N, 4) shortest-path moves
-        if self.set_target:
-            targets = path_set
-        else:                                                                       # the teacher's one action
-            targets = torch.zeros_like(path_set).scatter_(-1, teacher.unsqueeze(-1), True)
+        teacher, path_set, targets = self.labels.flat()                             # (B, N), (B, N, 4) x2
         # accuracy of the policy that acted, on the states of this rollout (its argmax when acting)
         greedy = self.greedy.view(B, N)
         hit = (greedy == teacher).double()                                          # (B, N)
@@ -244,7 +216,7 @@ class Imitate(HAPPO):
                         logits = actor(oi[s:e]).float()                             # (c, 4)
                     logp = torch.log_softmax(logits, -1)                            # (c, 4)
                     # -log P(target): the summed probability of the target moves
-                    L_imitation = -torch.logsumexp(logp.masked_fill(~ti[s:e], float("-inf")), -1).mean()
+                    L_imitation = -target_log_prob(logp, ti[s:e]).mean()
                     entropy = -(logp.exp() * logp).sum(-1).mean()
                     diag.add("imitation_loss", L_imitation)
                     diag.add("entropy", entropy)
@@ -279,21 +251,11 @@ class Imitate(HAPPO):
         state["probe_stats"] = self.probe_stats.clone()
         # the buffer is not saved: hundreds of MB in a resume state that must be small enough to commit;
         # a resumed run refills it from its next rollouts (so with a buffer it is not bit-identical)
-        state["teacher"] = {k: _teacher_tensor(self.teacher, k).clone() for k in TEACHER_TENSORS
-                            if isinstance(_teacher_tensor(self.teacher, k), torch.Tensor)}
+        state["teacher"] = self.labels.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         self.iteration = int(state["iteration"])
         self.probe_stats.copy_(state["probe_stats"])
-        for k, v in state.get("teacher", {}).items():
-            _teacher_tensor(self.teacher, k).copy_(v)
-
-
-def _teacher_tensor(teacher, name: str):
-    """teacher.<name>, following dots (None where an attribute is missing)."""
-    obj = teacher
-    for part in name.split("."):
-        obj = getattr(obj, part, None)
-    return obj
+        self.labels.load_state_dict(state.get("teacher", {}))

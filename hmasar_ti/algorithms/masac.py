@@ -98,6 +98,9 @@ class Replay:
 class MASAC:
     def __init__(self, cfg, device: torch.device, generator: torch.Generator):
         a = cfg.algo
+        if a.kickstart_coef:
+            raise ValueError(f"algo.kickstart_coef={a.kickstart_coef}: kickstarting is a term of the PPO family's "
+                             f"actor loss (hct, happo, happo_nc, mappo), not of masac: set it to 0")
         self.cfg, self.device, self.gen = cfg, device, generator
         self.num_agents = N = cfg.env.num_agents
         self.shared_actor = bool(a.share_actor)
