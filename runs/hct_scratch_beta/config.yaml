@@ -97,7 +97,7 @@ curriculum:
 train:
   name: hct_scratch_beta
   total_steps: 20000000
-  max_wall_s: 7800
+  max_wall_s: 0
   num_envs: 64
   seed: 1
   log_every: 1
