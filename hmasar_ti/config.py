@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import math
 import os
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -78,6 +79,8 @@ def _float_range(lo: float | None = None, hi: float | None = None, open_lo: bool
     def check(v: Any) -> str | None:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             return "a number"
+        if not math.isfinite(v):          # YAML's .nan / .inf: every comparison below would let a NaN through
+            return "a finite number" + (f" >= {lo}" if lo is not None else "") + (f" and <= {hi}" if hi is not None else "")
         if lo is not None and (v < lo or (open_lo and v == lo)):
             return f"a number {'>' if open_lo else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
         if hi is not None and v > hi:
