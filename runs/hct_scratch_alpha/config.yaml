@@ -58,6 +58,8 @@ algo:
   value_norm: true
   team_reward: false
   finish_bonus: 0.0
+  kickstart_coef: 0.0
+  kickstart_decay: 0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
@@ -127,6 +129,7 @@ eval:
   max_steps: 250
   seed: 0
   num_envs: 250
+  temperature: 1.0
 hybrid:
   repeat_count: 3
   window: 10
