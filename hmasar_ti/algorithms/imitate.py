@@ -115,8 +115,6 @@ class Imitate(HAPPO):
         T, E, N, S = a.rollout_steps, env.num_envs, env.num_agents, env.map_size
         dev = env.device
         self.labels = TeacherLabels(self.cfg, env, T)
-        self.teacher = self.labels.teacher
-        self.set_target = self.labels.set_target
         if a.probe_envs >= E:
             raise ValueError(f"algo.probe_envs={a.probe_envs} must be below train.num_envs={E}: the other "
                              f"environments are where the teacher acts")
