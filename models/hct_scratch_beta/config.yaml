@@ -58,6 +58,8 @@ algo:
   value_norm: true
   team_reward: false
   finish_bonus: 0.0
+  kickstart_coef: 0.0
+  kickstart_decay: 0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
@@ -97,7 +99,7 @@ curriculum:
 train:
   name: hct_scratch_beta
   total_steps: 20000000
-  max_wall_s: 7800
+  max_wall_s: 0
   num_envs: 64
   seed: 1
   log_every: 1

@@ -58,6 +58,8 @@ algo:
   value_norm: true
   team_reward: false
   finish_bonus: 0.0
+  kickstart_coef: 0.0
+  kickstart_decay: 0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
