@@ -90,8 +90,8 @@ class HAPPO:
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, eps=a.adam_eps)
         self.value_norm = ValueNorm().to(device) if a.value_norm else None
-        self.iteration = 0          # updates done (kickstarting's schedule; kept in the resume state)
-        self.labels = None          # kickstarting's teacher (bind_env)
+        self.iteration = 0          # updates done (imitate's beta, kickstarting's lambda; in the resume state)
+        self.labels = None          # the teacher labelling the rollout (imitate, kickstarting; bind_env)
 
     def bind_env(self, env) -> None:
         """Called by the trainer once the env exists: with kickstarting, the teacher that labels the rollout."""

@@ -100,8 +100,7 @@ class LabelledStates:
 class Imitate(HAPPO):
     def __init__(self, cfg, device: torch.device, generator: torch.Generator):
         self.shared_actor = bool(cfg.algo.share_actor)   # either layout; HAPPO's check then agrees
-        super().__init__(cfg, device, generator)
-        self.iteration = 0
+        super().__init__(cfg, device, generator)      # HAPPO's state has the iteration and the teacher (labels)
         self.env = None
 
     # ------------------------------------------------------------------ the env and the teacher
@@ -244,16 +243,12 @@ class Imitate(HAPPO):
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
-        state = super().state_dict()
-        state["iteration"] = self.iteration
+        state = super().state_dict()                  # with the iteration and the teacher's planner state
         state["probe_stats"] = self.probe_stats.clone()
         # the buffer is not saved: hundreds of MB in a resume state that must be small enough to commit;
         # a resumed run refills it from its next rollouts (so with a buffer it is not bit-identical)
-        state["teacher"] = self.labels.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
-        self.iteration = int(state["iteration"])
         self.probe_stats.copy_(state["probe_stats"])
-        self.labels.load_state_dict(state.get("teacher", {}))
