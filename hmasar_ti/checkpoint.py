@@ -29,6 +29,15 @@ VERSION = 1
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = REPO_ROOT / "models"
 LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac", "imitate")
+# the paper's regime (issue 10's second one): each algorithm trained from scratch. Policy `<algo>_scratch` is
+# `<algo>`'s network read from models/<algo>_scratch_<scenario>, so both regimes sit side by side in the tables
+SCRATCH_SUFFIX = "_scratch"
+SCRATCH_POLICIES = tuple(n + SCRATCH_SUFFIX for n in LEARNED_POLICIES if n != "imitate")
+
+
+def trained_algo(name: str) -> str:
+    """The algorithm that trains policy `name` (`hct_scratch` -> `hct`)."""
+    return name[:-len(SCRATCH_SUFFIX)] if name in SCRATCH_POLICIES else name
 
 # what a policy must agree on with the environment it is evaluated in
 MATCH_KEYS = ("env.num_agents", "env.map_size")
@@ -167,9 +176,9 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
             raise CheckpointError(f"{missing_model_message(name, cfg)} (e.g. `python train.py --config "
                                   f"configs/{name}.yaml`, then --checkpoint runs/<name>/last.pt)")
     ckpt = load_checkpoint(path)
-    if ckpt["algo"] != name:
+    if ckpt["algo"] != trained_algo(name):
         raise CheckpointError(f"checkpoint {ckpt['path']} was trained with algo {ckpt['algo']!r}, "
-                              f"not {name!r}; pass --policy {ckpt['algo']}")
+                              f"not {trained_algo(name)!r}; pass --policy {ckpt['algo']}")
     check_compatible(ckpt, cfg)
     actors, shared = actors_from_checkpoint(ckpt)
     agents = _get(ckpt["config"], "env.num_agents")

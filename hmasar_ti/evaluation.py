@@ -363,9 +363,9 @@ def merge_seeds(first: RunResult, more: Sequence[RunResult]) -> RunResult:
 def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | None):
     from .policies import POLICIES
     if checkpoint is None and name not in POLICIES:  # learned policy, no --checkpoint: the shipped model
-        from .checkpoint import LEARNED_POLICIES, default_model_path, missing_model_message
+        from .checkpoint import LEARNED_POLICIES, SCRATCH_POLICIES, default_model_path, missing_model_message
         shipped = default_model_path(name, run_cfg)
-        if not shipped.is_file() and name in LEARNED_POLICIES:
+        if not shipped.is_file() and name in LEARNED_POLICIES + SCRATCH_POLICIES:
             raise PolicyError(missing_model_message(name, run_cfg))
         checkpoint = str(shipped) if shipped.is_file() else None
     return make_policy(name, run_cfg, None if name in POLICIES else checkpoint, hybrid)
@@ -382,16 +382,19 @@ PAPER_ROWS = {
 }
 # the HMA-SAR points of Figs. 8-9 that the paper's text states: agents -> (SR %, ASC)
 PAPER_AGENT_POINTS = {"alpha": {2: (97.61, 125.91), 5: (100.0, 81.65)}, "beta": {2: (80.88, 185.04), 5: (99.60, 110.42)}}
+# our row -> the paper's row beside it; the from-scratch rows face the same ones (the paper trained from scratch)
 PAPER_NAME = {"hct+hybrid": "HMA-SAR", "happo": "HAPPO", "happo_nc": "HAPPO-NC", "masac": "MASAC", "mappo": "MAPPO",
-              "frontier": "Frontier"}
+              "frontier": "Frontier", "hct_scratch+hybrid": "HMA-SAR", "happo_scratch": "HAPPO",
+              "happo_nc_scratch": "HAPPO-NC", "masac_scratch": "MASAC", "mappo_scratch": "MAPPO"}
 
 
 def evaluate_tables(cfg: Config, progress: bool = True, notice: Callable[[str], None] = print,
                     seeds: int = 1, maps: MapSet | None = None) -> tuple[list[RunResult], list[str]]:
     """Tables I and II: in each evaluated scenario every learned algorithm with a shipped 2-agent model for it,
-    without and with the hybrid mechanism, plus the planners; 2 agents. Returns the results and, per
-    scenario, the learned algorithms left out for want of a model (each with the reason)."""
-    from .checkpoint import LEARNED_POLICIES, default_model_path, missing_model_message
+    in both regimes (warm-started `<algo>`, from scratch `<algo>_scratch`), without and with the hybrid
+    mechanism, plus the planners; 2 agents. Returns the results and, per scenario, the learned algorithms
+    left out for want of a model (each with the reason)."""
+    from .checkpoint import LEARNED_POLICIES, SCRATCH_POLICIES, default_model_path, missing_model_message
     cfg = copy.deepcopy(cfg)
     cfg.eval["agents"] = [2]
     if maps is None:
@@ -401,7 +404,7 @@ def evaluate_tables(cfg: Config, progress: bool = True, notice: Callable[[str], 
     for scenario in as_list(cfg.eval.scenarios):
         # an algorithm enters each scenario's table where it has a model (the baselines arrive one at a time)
         learned = []
-        for name in LEARNED_POLICIES:
+        for name in LEARNED_POLICIES + SCRATCH_POLICIES:
             if default_model_path(name, run_config(cfg, scenario, 2)).is_file():
                 learned.append(name)
             else:

@@ -230,6 +230,9 @@ def test_evaluate_says_which_shipped_model_is_missing():
         evaluate(seven, ["happo"], progress=False)
     with pytest.raises(PolicyError, match=r"with 7 agents \(looked for .*hct_alpha_7a/model.pt\)"):
         evaluate(cfg, ["hct"], progress=False)     # hct has a 2-agent model; the 7-agent one is missing
+    with pytest.raises(PolicyError, match=r"'masac_scratch' in scenario alpha with 7 agents \(looked for "
+                                          r".*masac_scratch_alpha_7a/model.pt\)"):
+        evaluate(seven, ["masac_scratch"], progress=False)
 
 
 def test_temperature_sharpens_and_flattens_a_learned_policy(maps):

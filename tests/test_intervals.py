@@ -73,6 +73,8 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch, capsys):
         trainer = Trainer(cfg, tmp_path / f"run_{scenario}", maps=room_maps(4, 0))
         trainer.run()
         trainer.export(models / f"mappo_{scenario}" / "model.pt", "last.pt")
+    # the from-scratch regime's rows come from models/<algo>_scratch_<scenario> (here the same tiny network)
+    trainer.export(models / "mappo_scratch_beta" / "model.pt", "last.pt")
     # a model for one scenario only enters that scenario's table
     happo = Trainer(small_cfg("happo", "env.scenario=beta", "train.total_steps=256", "train.num_envs=8",
                               "algo.rollout_steps=8"), tmp_path / "run_happo", maps=room_maps(4, 0))
@@ -94,8 +96,14 @@ def test_tables_on_tiny_maps_with_tiny_models(tmp_path, monkeypatch, capsys):
     assert any("hct" in m for m in data["left_out"])          # no hct model in this models folder
     assert ("happo", "beta") in names and ("happo+hybrid", "beta") in names and ("happo", "alpha") not in names
     assert any("'happo' in scenario alpha" in m for m in data["left_out"])
+    assert ("mappo_scratch", "beta") in names and ("mappo_scratch+hybrid", "beta") in names
+    assert ("mappo_scratch", "alpha") not in names
+    assert any("'mappo_scratch' in scenario alpha" in m and "mappo_scratch_alpha" in m for m in data["left_out"])
     printed = capsys.readouterr().out
     printed = printed[printed.index("Table I"):]                  # after Taichi's banner
+    beta = printed[printed.index("Table II"):]
+    scratch_line = next(line for line in beta.splitlines() if line.startswith("mappo_scratch "))
+    assert "MAPPO" in scratch_line and "22.31" in scratch_line    # faces the paper's MAPPO row, like mappo
     # --tables-from assembles the same tables from files, here one per scenario
     files = {}
     for scenario in ("alpha", "beta"):

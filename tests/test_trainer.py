@@ -242,6 +242,10 @@ def test_checkpoint_records_config_and_rejects_mismatch(tmp_path):
         load_learned("hct", tmp_path / "last.pt", make_cfg())
     with pytest.raises(CheckpointError, match="trained with algo 'hct'.*--policy hct"):
         load_learned("mappo", tmp_path / "last.pt", cfg)
+    # the from-scratch regime's name reads the same algorithm's checkpoint, and only that one
+    assert load_learned("hct_scratch", tmp_path / "last.pt", cfg).name == "hct_scratch"
+    with pytest.raises(CheckpointError, match="trained with algo 'hct', not 'mappo'"):
+        load_learned("mappo_scratch", tmp_path / "last.pt", cfg)
     # the policy refuses an env of another shape even when loaded for a matching config
     policy = load_learned("hct", tmp_path / "last.pt", cfg)
     env3 = SearchEnv(make_cfg("env.num_agents=3", "env.map_size=20", "env.num_targets=1"), room_maps(2, 4), 2)
