@@ -51,7 +51,8 @@ def main(argv=None) -> int:
                    help="play every episode K times (eval.seed, eval.seed + 1, ...); intervals resample maps")
     p.add_argument("--policy",
                    help=f"policy name(s), comma-separated: planners {', '.join(sorted(POLICIES))}, "
-                        f"or a learned one (hct, happo, ...) with --checkpoint")
+                        f"or a learned one (hct, happo, ...: its shipped model in models/, or --checkpoint; "
+                        f"hct_scratch, happo_scratch, ...: the same algorithm trained from scratch)")
     p.add_argument("--checkpoint", help="checkpoint of the learned policies named in --policy")
     p.add_argument("--hybrid", action=argparse.BooleanOptionalAction, default=None,
                    help="wrap the policies in the hybrid decision mechanism (default: learned policies only)")
