@@ -98,7 +98,7 @@ curriculum:
   reset_best_on_step: true
 train:
   name: happo_scratch_alpha
-  total_steps: 20000000
+  total_steps: 921600
   max_wall_s: 0
   num_envs: 64
   seed: 1
