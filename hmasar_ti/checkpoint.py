@@ -174,7 +174,7 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
         path = default_model_path(name, cfg)
         if not path.is_file():
             raise CheckpointError(f"{missing_model_message(name, cfg)} (e.g. `python train.py --config "
-                                  f"configs/{name}.yaml`, then --checkpoint runs/<name>/last.pt)")
+                                  f"configs/{trained_algo(name)}.yaml`, then --checkpoint runs/<name>/last.pt)")
     ckpt = load_checkpoint(path)
     if ckpt["algo"] != trained_algo(name):
         raise CheckpointError(f"checkpoint {ckpt['path']} was trained with algo {ckpt['algo']!r}, "
