@@ -27,10 +27,8 @@ import torch  # noqa: E402
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.checkpoint import default_model_path  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.maps import load_maps  # noqa: E402
+from hmasar_ti.evaluation import resolve_maps  # noqa: E402
 from hmasar_ti.policies import POLICIES, make_policy  # noqa: E402
-
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 
 
 def one_wave(cfg, maps, name: str, E: int, seed: int) -> dict:
@@ -74,12 +72,11 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    source = f"{SHARED}:5413:5663" if SHARED.is_file() else "generated:250:1"
     cfg = load_config(None, ["device=cpu", "env.collision=forbid", f"env.scenario={args.scenario}",
                              "env.max_steps=250"])
-    maps = load_maps(source)
+    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
     print(f"# hybrid_share: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, scenario "
-          f"{args.scenario}, {args.envs} episodes on {Path(source.split(':')[0]).name}, seed {args.seed}")
+          f"{args.scenario}, {args.envs} episodes on {Path(maps.source.split(':')[0]).name}, seed {args.seed}")
     print("| policy + hybrid | SR (%) | mean length | agent-steps chosen by rescue | agents that handed over | "
           "median first handover step |")
     print("|---|---|---|---|---|---|")
