@@ -27,12 +27,10 @@ import torch  # noqa: E402
 
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.maps import load_maps  # noqa: E402
+from hmasar_ti.evaluation import resolve_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from kernels import belief_search  # noqa: E402
 from sim_throughput import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
-
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 
 
 def main() -> None:
@@ -48,10 +46,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    source = f"{SHARED}:5413:5663" if SHARED.is_file() else "generated:250:1"
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", "env.collision=forbid",
                              f"env.scenario={args.scenario}", "env.max_steps=250"])
-    maps = load_maps(source)
+    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
+    source = maps.source
     E, N = args.envs, args.agents
     env = SearchEnv(cfg, maps, E, seed=0, keep_final_obs=False, history_len=int(cfg.hybrid.window))
     env.reset()

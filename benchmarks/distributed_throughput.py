@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+
+from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 def busy_others(seconds: float = 2.0) -> float:
@@ -59,7 +60,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--out", help="write the numbers as JSON here")
     args = p.parse_args()
-    source = str(SHARED) if SHARED.is_file() else "generated:512:0"
+    source = training_maps()
     common = ["device=cpu", f"maps.source={source}",
               f"algo.rollout_steps={args.rollout}", "train.progress=false", "train.checkpoint_every=100000",
               "train.plot_every=100000", f"train.total_steps={args.iterations * args.envs * args.rollout}"]

@@ -30,8 +30,7 @@ from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.precision import autocast, resolve_precision  # noqa: E402
 from kernels import paths  # noqa: E402
 from kernels.sampling import sample_categorical  # noqa: E402
-
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+from bench_maps import SHARED_TRAIN  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 def run(cfg: Config, maps, logits_fn, learner_acts: bool, steps: int, seed: int) -> dict:
@@ -78,7 +77,7 @@ def run(cfg: Config, maps, logits_fn, learner_acts: bool, steps: int, seed: int)
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True)
-    p.add_argument("--maps", default=f"{SHARED}:5413:5513")
+    p.add_argument("--maps", default=f"{SHARED_TRAIN}:5413:5513")
     p.add_argument("--scenario", default=None, help="default: the checkpoint's")
     p.add_argument("--steps", type=int, default=250)
     p.add_argument("--seed", type=int, default=0)

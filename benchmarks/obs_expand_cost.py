@@ -29,7 +29,8 @@ from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from hmasar_ti.runtime import init_taichi  # noqa: E402
-from sim_throughput import SHARED, interleaved_medians, random_pool, stepper  # noqa: E402
+from bench_maps import training_maps  # noqa: E402
+from sim_throughput import interleaved_medians, random_pool, stepper  # noqa: E402
 
 
 def main() -> None:
@@ -44,7 +45,7 @@ def main() -> None:
     torch.set_num_threads(args.torch_threads)
 
     init_taichi("cpu")
-    source = str(SHARED) if SHARED.is_file() else "generated:512:0"
+    source = training_maps()
     cfg = load_config(None, ["device=cpu", f"env.num_agents={args.agents}"])
     env = SearchEnv(cfg, load_maps(source), args.envs, seed=0)
     env.reset()

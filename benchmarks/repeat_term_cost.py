@@ -25,8 +25,7 @@ from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from kernels import paths  # noqa: E402
 from kernels.common import I8_3, I32_1, I32_2, I32_3, I32_4, U8_2  # noqa: E402
-
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 @ti.kernel
@@ -58,7 +57,7 @@ def main() -> int:
     p.add_argument("--envs", type=int, default=1024)
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--inner", type=int, default=5)
-    p.add_argument("--maps", default=str(SHARED) if SHARED.is_file() else "generated:512:0")
+    p.add_argument("--maps", default=training_maps())
     args = p.parse_args()
     torch.set_num_threads(1)
     cfg = load_config(None, ["device=cpu"])

@@ -25,13 +25,10 @@ import torch  # noqa: E402
 
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.evaluation import robot_profile  # noqa: E402
-from hmasar_ti.maps import load_maps  # noqa: E402
+from hmasar_ti.evaluation import resolve_maps, robot_profile  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.robot import RobotTracker  # noqa: E402
 from sim_throughput import median_time, random_stepper  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
-
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 
 
 def median_ms(fn, repeats: int, inner: int, sync) -> float:
@@ -48,9 +45,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=16, help="steps per timed repeat")
     args = parser.parse_args()
 
-    source = f"{SHARED}:5413:5663" if SHARED.is_file() else "generated:250:1"
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", "env.collision=forbid"])
-    maps = load_maps(source)
+    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
+    source = maps.source
     E, N = args.envs, args.agents
     env = SearchEnv(cfg, maps, E, seed=0, keep_final_obs=False, history_len=int(cfg.hybrid.window))
     env.reset()

@@ -33,8 +33,8 @@ from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from hmasar_ti.runtime import init_taichi  # noqa: E402
+from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 # the offloaded tasks of kernels/step.step_envs in its CPU layout, by task index
 STEP_TASKS = {1: "rules of SPEC 1, one thread per environment", 2: "next episode indices (serial)",
               3: "masked auto-reset and observation, one thread per environment"}
@@ -67,6 +67,17 @@ def interleaved_medians(fns: dict, repeats: int, inner: int, sync) -> dict:
             sync()
             times[k].append((time.perf_counter() - t0) / inner)
     return {k: statistics.median(v) for k, v in times.items()}
+
+
+def median_time(fn, repeats: int, inner: int, sync) -> float:
+    """Median seconds per call of one function over `repeats` timed runs of `inner` calls."""
+    return interleaved_medians({"fn": fn}, repeats, inner, sync)["fn"]
+
+
+def random_stepper(env, num_agents: int):
+    """A function that steps `env` with the pre-drawn random actions of random_pool, in turn, and the pool."""
+    pool = random_pool(env, num_agents)
+    return stepper(env, pool), pool
 
 
 def task_breakdown(env, pool, steps: int, sync) -> list[tuple[str, float]]:
@@ -113,7 +124,7 @@ def main() -> None:
     args = parser.parse_args()
 
     init_taichi(args.device, kernel_profiler=bool(args.breakdown))
-    source = str(SHARED) if SHARED.is_file() else "generated:512:0"
+    source = training_maps()
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", f"env.scenario={args.scenario}"])
     maps = load_maps(source)
     paths = {"new": True} if args.no_old else {"old": False, "new": True}

@@ -22,8 +22,7 @@ from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.adapters.torchrl import SearchTorchRLEnv  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
-
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 def timed(fn, steps: int, sync) -> float:
@@ -48,7 +47,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
         os.environ["TI_CPU_MAX_NUM_THREADS"] = str(args.threads)   # read by ti.init (SearchEnv's first use)
-    source = str(SHARED) if SHARED.is_file() else "generated:512:0"
+    source = training_maps()
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}"])
     maps = load_maps(source)
     load = os.getloadavg()

@@ -34,7 +34,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SHARED = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
+from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+
 BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0", "algo.critic_input=agent",
           "train.tune_allocator=false", "algo.batched_act=loop"]
 SETTINGS = {
@@ -53,7 +54,7 @@ def measure_loop(setting: str, args) -> dict:
     from hmasar_ti.config import CONFIG_DIR
     from hmasar_ti.trainer import Trainer
 
-    maps = args.maps or (f"{SHARED}:0:5413" if SHARED.is_file() else "generated:256:0")
+    maps = args.maps or training_maps(":0:5413", fallback="generated:256:0")
     cfg = load_config(CONFIG_DIR / "hct.yaml",
                       [f"device={args.device}", f"maps.source={maps}", "train.progress=false",
                        f"train.torch_threads={args.threads}", "train.checkpoint_every=1000000",
