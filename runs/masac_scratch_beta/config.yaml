@@ -104,7 +104,7 @@ train:
   seed: 1
   log_every: 1
   checkpoint_every: 10
-  torch_threads: 1
+  torch_threads: 2
   precision: auto
   tune_allocator: true
   progress: false
