@@ -112,7 +112,7 @@ train:
   log_every: 1            # iterations between rows of metrics.csv
   checkpoint_every: 50    # iterations between checkpoints in the run folder
   torch_threads: 0        # torch intra-op threads (0 = torch's default)
-  precision: auto         # auto | bf16 | fp32: autocast of the networks' forward passes (auto = bf16 where the CPU has AMX/AVX512-BF16 or the GPU supports bf16)
+  precision: auto         # auto | bf16 | fp32: autocast of the networks' forward passes (auto = bf16 where the CPU has AMX/AVX512-BF16 or the GPU supports bf16; masac: fp32 always, bf16 refused)
   tune_allocator: true    # keep freed activation memory in glibc's heap (mallopt), avoiding page faults on every minibatch (Linux CPU only)
   progress: true          # tqdm progress bar on stderr
   plot_every: 50          # iterations between redraws of the learning-curve PNG (also at every checkpoint and the end)

@@ -32,6 +32,22 @@ def cpu_bf16_flags() -> tuple[str, ...]:
     return ()
 
 
+def device_name(device: torch.device) -> str:
+    """What runs the networks: the GPU's name, or the CPU's model name from /proc/cpuinfo (platform's guess
+    elsewhere), for the record of each launch a checkpoint keeps."""
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
 def resolve_precision(name: str, device: torch.device) -> str:
     """`auto|bf16|fp32` -> "bf16" or "fp32" for this device. Explicit bf16 on a GPU without it is an error;
     on a CPU without the bf16 instructions it runs (emulated, correct but slow: describe_precision says so)."""

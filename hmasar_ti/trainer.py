@@ -39,7 +39,7 @@ from .config import Config, load_config, save_config
 from .curriculum import Curriculum
 from .env import SearchEnv
 from .maps import load_maps
-from .precision import describe_precision, tune_host_allocator
+from .precision import describe_precision, device_name, tune_host_allocator
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 # env tensors that are fixed by the map set and config (not saved in a checkpoint)
@@ -119,7 +119,7 @@ class Trainer:
         self.fields = METRIC_FIELDS + [k for k in getattr(self.algo, "extra_fields", list)() if k not in METRIC_FIELDS]
         if world is not None:
             self.fields.append("world_size")
-        if hasattr(self.algo, "precision") and tr.progress and self.main:
+        if hasattr(self.algo, "precision") and self.main:   # train.log's only record of what `auto` became
             print(f"{tr.name}: {describe_precision(self.algo.precision, dev)}", file=sys.stderr)
         self.curriculum = Curriculum.from_config(cfg)
         E, N, S, T = tr.num_envs, cfg.env.num_agents, cfg.env.map_size, cfg.algo.rollout_steps
@@ -139,6 +139,9 @@ class Trainer:
         self._best_pending = False
         self.rows: list[dict] = []
         self.tb = None
+        # one entry per start or resume of this run: a run that moves machines may change its precision
+        # (`auto`) and speed, and the checkpoint says where
+        self.launches: list[dict] = []
         if resume:
             self._resume()
         else:
@@ -151,6 +154,9 @@ class Trainer:
             if self.main:
                 save_config(cfg, self.run_dir / "config.yaml")
                 self._write_metrics_header()
+        self.launches.append({"from_iteration": self.iteration, "precision": getattr(self.algo, "precision", "fp32"),
+                              "hardware": device_name(dev), "torch_threads": torch.get_num_threads(),
+                              "world_size": 1 if world is None else world.size})
         if tr.tensorboard and self.main:
             self.tb = _tensorboard_writer(self.run_dir / "tb", purge_step=self.env_steps + 1 if resume else None)
 
@@ -313,7 +319,7 @@ class Trainer:
                 "policy": self.algo.policy_state(),
                 "meta": {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
                          "curriculum_E": self.curriculum.e, "curriculum_finished": self.curriculum.finished,
-                         "best_score": self.best_score},
+                         "best_score": self.best_score, "launches": self.launches},
                 "algo_state": self.algo.state_dict(), "curriculum": self.curriculum.state_dict(),
                 "trainer": {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
                             "best_score": self.best_score, "generator": self.gen.get_state(),
@@ -403,6 +409,7 @@ class Trainer:
         self.curriculum.load_state_dict(ckpt["curriculum"])
         self.iteration, self.env_steps, self.wall_s = int(st["iteration"]), int(st["env_steps"]), float(st["wall_s"])
         self.best_score = tuple(st["best_score"]) if st["best_score"] is not None else None
+        self.launches = list(ckpt.get("meta", {}).get("launches", []))   # absent before the record existed
         self.gen.set_state(mine["generator"].cpu())   # set_state takes a CPU ByteTensor, whatever the device
         self.ep_return.copy_(mine["ep_return"])
         if "in_stage" in mine:                       # absent in resume states written before it existed

@@ -112,6 +112,14 @@ def test_mappo_has_one_actor_and_updates_it_on_every_agent():
     assert a.shape == (4, 3) and logp.shape == (4, 3) and v.shape == (4, 3)
 
 
+def test_masac_runs_fp32_and_refuses_an_explicit_bf16():
+    # masac has no autocast path: `auto` must say fp32 (what the trainer prints and records), bf16 is refused
+    algo, _ = _algo("masac", "train.precision=auto")
+    assert algo.precision == "fp32"
+    with pytest.raises(ValueError, match="train.precision=bf16: masac has no bf16 path"):
+        _algo("masac", "train.precision=bf16")
+
+
 def test_masac_soft_target_by_hand():
     # one agent pair, policy and target critics replaced by constants: check y_i of the docstring
     algo, _ = _algo("masac", "env.num_agents=2", "algo.gamma=0.5", "algo.init_alpha=0.5", "algo.batch_size=2",

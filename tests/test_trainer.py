@@ -116,6 +116,10 @@ def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     resumed.run()
     assert resumed.iteration == straight.iteration == k
     assert torch.equal(_params(straight), _params(resumed))
+    # the checkpoint records each launch: where the run started and where it was resumed, with its precision
+    launches = load_checkpoint(tmp_path / "b" / "last.pt")["meta"]["launches"]
+    assert [x["from_iteration"] for x in launches] == [0, k // 2]
+    assert all(x["precision"] == resumed.algo.precision and x["hardware"] and x["world_size"] == 1 for x in launches)
     assert straight.curriculum.state_dict() == resumed.curriculum.state_dict()
     assert torch.equal(straight.env.obs, resumed.env.obs)
     assert torch.equal(straight.env.episode, resumed.env.episode)

@@ -11,6 +11,7 @@
 - algo.replay_in_checkpoint: false leaves the buffer out of last.pt (a few MB instead of hundreds, so a
   long run's resume state can be committed); a resumed run then refills it to algo.learning_starts
   transitions before its next gradient step.
+- fp32 throughout: `train.precision: auto` means fp32 here (no bf16 autocast path), and bf16 is refused.
 - Warm start (algo.init_from, the imitation actor): the actors start from it, the critics fresh, and the
   first algo.critic_warmup_steps gradient steps move the critics only, so that the first policy step
   follows a fitted Q instead of a random one.
@@ -101,6 +102,10 @@ class MASAC:
         if a.kickstart_coef:
             raise ValueError(f"algo.kickstart_coef={a.kickstart_coef}: kickstarting is a term of the PPO family's "
                              f"actor loss (hct, happo, happo_nc, mappo), not of masac: set it to 0")
+        if cfg.train.precision == "bf16":
+            raise ValueError("train.precision=bf16: masac has no bf16 path (its actors and critics run in fp32); "
+                             "set train.precision to auto or fp32")
+        self.precision = "fp32"        # what train.precision: auto means here, on any hardware
         self.cfg, self.device, self.gen = cfg, device, generator
         self.num_agents = N = cfg.env.num_agents
         self.shared_actor = bool(a.share_actor)
