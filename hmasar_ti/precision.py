@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import platform
 import sys
 from functools import lru_cache
 
@@ -19,17 +20,22 @@ PRECISIONS = ("auto", "bf16", "fp32")
 
 
 @lru_cache(maxsize=None)
-def cpu_bf16_flags() -> tuple[str, ...]:
-    """The CPU's bf16 feature flags (amx_bf16, avx512_bf16) from /proc/cpuinfo; () where unknown."""
+def _cpuinfo(field: str) -> str | None:
+    """The value of the first `field : value` line of /proc/cpuinfo; None where there is none."""
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith("flags"):
-                    flags = set(line.split(":", 1)[1].split())
-                    return tuple(sorted(flags & {"amx_bf16", "avx512_bf16"}))
+                if line.startswith(field):
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return ()
+    return None
+
+
+def cpu_bf16_flags() -> tuple[str, ...]:
+    """The CPU's bf16 feature flags (amx_bf16, avx512_bf16) from /proc/cpuinfo; () where unknown."""
+    flags = set((_cpuinfo("flags") or "").split())
+    return tuple(sorted(flags & {"amx_bf16", "avx512_bf16"}))
 
 
 def device_name(device: torch.device) -> str:
@@ -37,15 +43,7 @@ def device_name(device: torch.device) -> str:
     elsewhere), for the record of each launch a checkpoint keeps."""
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform
-    return platform.processor() or platform.machine() or "unknown CPU"
+    return _cpuinfo("model name") or platform.processor() or platform.machine() or "unknown CPU"
 
 
 def resolve_precision(name: str, device: torch.device) -> str:

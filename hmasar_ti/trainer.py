@@ -119,7 +119,7 @@ class Trainer:
         self.fields = METRIC_FIELDS + [k for k in getattr(self.algo, "extra_fields", list)() if k not in METRIC_FIELDS]
         if world is not None:
             self.fields.append("world_size")
-        if hasattr(self.algo, "precision") and self.main:   # train.log's only record of what `auto` became
+        if self.main:                            # train.log's only record of what `auto` became
             print(f"{tr.name}: {describe_precision(self.algo.precision, dev)}", file=sys.stderr)
         self.curriculum = Curriculum.from_config(cfg)
         E, N, S, T = tr.num_envs, cfg.env.num_agents, cfg.env.map_size, cfg.algo.rollout_steps
@@ -154,7 +154,7 @@ class Trainer:
             if self.main:
                 save_config(cfg, self.run_dir / "config.yaml")
                 self._write_metrics_header()
-        self.launches.append({"from_iteration": self.iteration, "precision": getattr(self.algo, "precision", "fp32"),
+        self.launches.append({"from_iteration": self.iteration, "precision": self.algo.precision,
                               "hardware": device_name(dev), "torch_threads": torch.get_num_threads(),
                               "world_size": 1 if world is None else world.size})
         if tr.tensorboard and self.main:
