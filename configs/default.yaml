@@ -71,6 +71,7 @@ algo:
   teacher_floor: 0.0      # the teacher's share once the decay is over
   imitation_target: path  # path: -log of the probability mass on every move that starts a shortest path to the teacher's goal | action: cross-entropy on the teacher's one action
   imitation_epochs: 2     # gradient steps per iteration = imitation_epochs x rollout samples / minibatch_size, drawn from the buffer
+  imitation_augment: none # not in the paper (nor is the warm start): d4 = each sampled state and its target moves under one of the grid's 8 rotations / mirrors, drawn per sample (README "The warm start's symmetry augmentation") | none = the stored state
   imitation_buffer: 0     # ring buffer of labelled states, in environment steps (uint8-coded: 3,600 bytes per agent at 60x60); 0 = the rollout alone
   probe_envs: 8           # environments (the first ones) in which the learner always acts alone: their episodes give the learner-alone success rate (over the last 32 iterations)
   value_epochs: 2         # passes over each rollout of the critic's value loss (imitate); the PPO family uses ppo_epochs

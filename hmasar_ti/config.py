@@ -166,6 +166,7 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "algo.teacher_floor": _probability,
     "algo.imitation_target": _choice("action", "path"),
     "algo.imitation_epochs": _int_range(1, 1000),
+    "algo.imitation_augment": _choice("none", "d4"),
     "algo.imitation_buffer": _int_range(0),
     "algo.probe_envs": _int_range(0),
     "algo.value_epochs": _int_range(0, 1000),

@@ -81,3 +81,16 @@ def metric_intervals(steps: Sequence[int], found: Sequence[int], success: Sequen
 def differs(a: tuple[float, float], b: tuple[float, float]) -> bool:
     """True where two intervals do not overlap."""
     return a[1] < b[0] or b[1] < a[0]
+
+
+def paired_difference(a: Sequence[float], b: Sequence[float], groups: Sequence[int], resamples: int = 10000,
+                      seed: int = 0) -> tuple[float, float, float]:
+    """(mean, lo, hi) of a - b over paired episodes (the same episode index, so the same map and draws:
+    SPEC 1), the 95 % interval a cluster bootstrap over `groups` (the map of each pair). Pairing removes
+    the maps' difficulty, which both rows share, from the difference's spread."""
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if x.shape != y.shape:
+        raise ValueError(f"paired_difference: {x.size} values against {y.size}; the rows must hold the same episodes")
+    d = x - y
+    lo, hi = bootstrap_mean_interval(d, groups, resamples=resamples, seed=seed)
+    return float(d.mean()), lo, hi

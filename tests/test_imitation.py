@@ -247,3 +247,62 @@ def test_kickstart_weight_decays_linearly_and_other_algorithms_refuse_it(tmp_pat
         Trainer(_imitate_cfg("algo.kickstart_coef=1.0"), tmp_path / "i", maps=maps)
     with pytest.raises(ValueError, match="algo.teacher='hct'"):
         Trainer(small_cfg("hct", "algo.kickstart_coef=1.0", "algo.teacher=hct"), tmp_path / "h", maps=maps)
+
+
+def test_dihedral_augment_maps_states_and_shortest_moves_together():
+    # a labelled state and its 8 images: each image's moves must be the shortest moves (a python BFS)
+    # toward the image of the goal on the image of the known map, for every agent
+    from hmasar_ti.algorithms.imitate import DihedralAugment
+    cfg = make_cfg("env.map_size=12", "env.num_agents=2")
+    E, N, S = 4, 2, 12
+    env = SearchEnv(cfg, random_maps(E, S, seed=5), E, seed=3, device="cpu")
+    env.reset()
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(15):
+        env.step(torch.randint(0, 4, (E, N), generator=gen))
+    known = env.known.numpy()
+    free = [np.flatnonzero(known[e].reshape(-1) == 0) for e in range(E)]
+    goal = torch.tensor([[int(free[e][(11 * e + 3 * a + 2) % len(free[e])]) for a in range(N)] for e in range(E)],
+                        dtype=torch.int32)
+    taken = torch.randint(0, 4, (E, N), generator=gen, dtype=torch.int32)
+    moves = torch.zeros((E, N, 4), dtype=torch.uint8)
+    dist = torch.zeros((E, N, S * S), dtype=torch.int32)
+    paths.shortest_moves(env.known, env.agent_pos, goal, taken, dist, torch.zeros_like(dist), 0, moves)
+    aug = DihedralAugment("cpu")
+    cells = torch.arange(S * S).reshape(S, S)
+    images = set()
+    for g in range(DihedralAugment.COUNT):
+        where = DihedralAugment.transform(cells, g).reshape(-1).argsort()     # old cell -> its new flat index
+        images.add(tuple(DihedralAugment.transform(cells, g).reshape(-1).tolist()))
+        known_g = DihedralAugment.transform(env.known, g).numpy()
+        moves_g = aug.moves(moves.bool(), g)
+        for e in range(E):
+            for a in range(N):
+                pos = env.agent_pos[e, a]
+                new_pos = divmod(int(where[int(pos[0]) * S + int(pos[1])]), S)
+                new_goal = int(where[int(goal[e, a])])
+                new_taken = int(np.flatnonzero(aug.moves(torch.nn.functional.one_hot(
+                    taken[e, a].long(), 4).bool(), g).numpy())[0])
+                want = _python_moves(known_g[e], new_pos, [], new_goal, new_taken, False)
+                assert set(np.flatnonzero(moves_g[e, a].numpy())) == want, (g, e, a)
+    assert len(images) == 8                                   # eight distinct symmetries, the identity among them
+    assert torch.equal(aug.inverse[0], torch.arange(4))
+    # the batched call: each sample is one of the images of its state, with that image's moves
+    obs = torch.randn(64, S, S)
+    tgt = torch.rand(64, 4) > 0.5
+    out_obs, out_tgt = aug(obs, tgt, torch.Generator().manual_seed(2))
+    drawn = set()
+    for i in range(64):
+        g = next(g for g in range(8) if torch.equal(DihedralAugment.transform(obs[i], g), out_obs[i]))
+        assert torch.equal(out_tgt[i], aug.moves(tgt[i], g)), i
+        drawn.add(g)
+    assert len(drawn) >= 6, drawn                             # drawn per sample, not one for the batch
+
+
+def test_imitation_augment_runs_and_a_bad_value_is_refused(tmp_path):
+    cfg = _imitate_cfg("train.total_steps=512", "algo.imitation_buffer=256", "algo.imitation_augment=d4")
+    trainer = Trainer(cfg, tmp_path / "d4", maps=room_maps(8, 1))
+    trainer.run()
+    assert trainer.algo.augment is not None and len(_rows(tmp_path / "d4")) == 2
+    with pytest.raises(ValueError, match="algo.imitation_augment"):
+        small_cfg("imitate", "algo.imitation_augment=rot")

@@ -144,3 +144,25 @@ def test_sr_interval_with_seeds_counts_maps_not_episodes():
     assert grouped == pytest.approx(wilson_interval(37.5, 50))
     alone = metric_intervals([100] * 200, [6] * 200, success)["SR_ci"]
     assert grouped[1] - grouped[0] > 1.8 * (alone[1] - alone[0])   # about sqrt(4) times as wide
+
+
+def test_paired_difference_removes_the_shared_map_difficulty():
+    from hmasar_ti.intervals import paired_difference
+    rng = np.random.default_rng(3)
+    maps, seeds = 50, 4
+    difficulty = rng.choice([0.05, 0.85], maps)                    # easy or hard maps, shared by both rows
+    groups = np.tile(np.arange(maps), seeds)
+    p = np.tile(difficulty, seeds)
+    a = (rng.uniform(size=p.size) < p + 0.1).astype(float)         # row a: 10 points better on every map
+    b = (rng.uniform(size=p.size) < p).astype(float)
+    mean, lo, hi = paired_difference(a, b, groups, resamples=4000)
+    assert mean == pytest.approx(a.mean() - b.mean()) and lo < mean < hi
+    # each row's own (map-cluster) interval carries the maps' spread; the paired one does not
+    wa = bootstrap_mean_interval(a, groups, resamples=4000)
+    wb = bootstrap_mean_interval(b, groups, resamples=4000)
+    # measured: paired width 0.10 against 0.24 on average for the rows' own (ratio 0.42)
+    assert hi - lo < 0.6 * ((wa[1] - wa[0]) + (wb[1] - wb[0])) / 2, (lo, hi, wa, wb)
+    assert lo > 0                                                  # the 10-point gain is found
+    assert paired_difference(a, a, groups) == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="same episodes"):
+        paired_difference(a, b[:-1], groups)

@@ -16,6 +16,7 @@ default `coordinated`), online, on the states that the learner itself reaches:
                  so that -log of their summed probability does not punish the network for a tie-break
                  between equally short moves that it cannot see (the label ambiguity a first probe hit:
                  argmax agreement plateaued at ~0.5 with one-action labels).
+                 `algo.imitation_augment: d4` draws each sample under one of the grid's 8 symmetries.
                  The critic fits the GAE returns of the states visited (value loss only, `value_epochs`
                  passes), so the PPO phase that starts from this checkpoint (`algo.init_from`) has a value.
 
@@ -31,6 +32,8 @@ critic start HCT / HAPPO / MAPPO.
 from __future__ import annotations
 
 import torch
+
+from kernels.common import NEIGHBOURS
 
 from ..network import sample_categorical
 from . import register
@@ -96,6 +99,49 @@ class LabelledStates:
         return self.codec.decode(self.obs[idx]), self.targets[idx], self.actions[idx]
 
 
+class DihedralAugment:
+    """The 8 symmetries of the square grid (rotation by k x 90 degrees, then a mirror or not), applied to a
+    sampled state and to its target moves alike (`algo.imitation_augment: d4`). SPEC 1's world has them:
+    4-connected moves, random walks and the teacher's shortest paths map onto themselves, so a rotated or
+    mirrored state labelled with the rotated moves is as right a sample as the stored one: eight distinct
+    states per stored one, for the same teacher labels, against fitting the buffer's states better than the
+    states the learner meets next. The move permutation is derived from kernels/common.NEIGHBOURS through
+    the same transform, not written out by hand."""
+
+    COUNT = 8
+
+    def __init__(self, device):
+        probe = torch.zeros((len(NEIGHBOURS), 3, 3))
+        for a, (dr, dc) in enumerate(NEIGHBOURS):
+            probe[a, 1 + dr, 1 + dc] = 1.0
+        inverse = []
+        for g in range(self.COUNT):
+            moved = self.transform(probe, g).reshape(len(NEIGHBOURS), 9).argmax(-1)
+            perm = [NEIGHBOURS.index((int(m) // 3 - 1, int(m) % 3 - 1)) for m in moved]   # move a -> perm[a]
+            inverse.append([perm.index(b) for b in range(len(NEIGHBOURS))])
+        self.inverse = torch.tensor(inverse, dtype=torch.int64, device=device)          # (8, 4)
+
+    @staticmethod
+    def transform(x: torch.Tensor, g: int) -> torch.Tensor:
+        """Symmetry g in 0..7 of the last two (row, column) dimensions."""
+        x = torch.rot90(x, g % 4, dims=(-2, -1))
+        return x.flip(-1) if g >= 4 else x
+
+    def moves(self, targets: torch.Tensor, g: int) -> torch.Tensor:
+        """The target moves (..., 4) of a state, as moves of its image under symmetry g."""
+        return targets[..., self.inverse[g]]
+
+    def __call__(self, obs: torch.Tensor, targets: torch.Tensor, gen: torch.Generator):
+        """obs (b, ..., S, S), targets (b, ..., 4) -> both under one symmetry per sample, drawn uniformly."""
+        g = torch.randint(0, self.COUNT, (obs.shape[0],), generator=gen, device=obs.device)
+        out_obs, out_targets = torch.empty_like(obs), torch.empty_like(targets)
+        for k in range(self.COUNT):
+            sel = (g == k).nonzero().squeeze(1)
+            out_obs[sel] = self.transform(obs[sel], k)
+            out_targets[sel] = self.moves(targets[sel], k)
+        return out_obs, out_targets
+
+
 @register("imitate")
 class Imitate(HAPPO):
     def __init__(self, cfg, device: torch.device, generator: torch.Generator):
@@ -127,6 +173,7 @@ class Imitate(HAPPO):
             shape = (S, S) if self.shared_actor else (N, S, S)
             cap = a.imitation_buffer * (N if self.shared_actor else 1)
             self.buffer = LabelledStates(cap, shape, ObservationCodec(self.cfg.env.stale_steps, dev), dev)
+        self.augment = DihedralAugment(dev) if a.imitation_augment == "d4" else None
 
     def beta(self) -> float:
         """The teacher's share of the acting at the current iteration."""
@@ -205,6 +252,8 @@ class Imitate(HAPPO):
                 o, tgt, _ = self.buffer.sample(idx)
             else:
                 o, tgt = fresh[0][idx], fresh[1][idx]
+            if self.augment is not None:
+                o, tgt = self.augment(o, tgt, self.gen)
             for i, actor, opt in owners:
                 oi, ti = (o, tgt) if self.shared_actor else (o[:, i], tgt[:, i])   # (b, S, S), (b, 4)
 
