@@ -12,7 +12,8 @@
 
 Two rows differ for real (`differs`) where their intervals do not overlap. That is conservative (two
 95 % intervals can overlap a little while the difference is still significant at 5 %), so a gap that is
-not called out may still be real; one that is called out is.
+not called out may still be real; one that is called out is. Two rows played on the same episodes can be
+compared pair by pair instead (`paired_difference`, benchmarks/paired_difference.py), which is tighter.
 """
 from __future__ import annotations
 
