@@ -47,8 +47,9 @@ def main(argv=None) -> int:
                              f"a paired comparison needs the same episodes")
     per_seed = a["episodes"] // a["seeds"]
     groups = [i % per_seed for i in range(a["episodes"])]          # the episode index within a seed: its map
-    print(f"{Path(args.a).stem} ({a['policy']}) minus {Path(args.b).stem} ({b['policy']}), {a['scenario']}, {a['agents']} agents, {a['episodes']} paired "
-          f"episodes ({a['seeds']} seeds per map), 95 % interval over maps:")
+    print(f"{Path(args.a).stem} ({a['policy']}) minus {Path(args.b).stem} ({b['policy']}), {a['scenario']}, "
+          f"{a['agents']} agents, {a['episodes']} paired episodes ({a['seeds']} seeds per map), "
+          f"95 % interval over maps:")
     for name, key, scale in (("SR", "episode_success", 100.0), ("ASC", "episode_steps", 1.0),
                              ("AFT", "episode_found", 1.0)):
         mean, lo, hi = paired_difference([scale * float(v) for v in a[key]], [scale * float(v) for v in b[key]],

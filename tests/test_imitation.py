@@ -287,9 +287,9 @@ def test_dihedral_augment_maps_states_and_shortest_moves_together():
                 assert set(np.flatnonzero(moves_g[e, a].numpy())) == want, (g, e, a)
     assert len(images) == 8                                   # eight distinct symmetries, the identity among them
     assert torch.equal(aug.inverse[0], torch.arange(4))
-    # the batched call: each sample is one of the images of its state, with that image's moves
-    obs = torch.randn(64, S, S)
-    tgt = torch.rand(64, 4) > 0.5
+    # the batched call: each sample (both agents' views of it) is one image of its state, with that image's moves
+    obs = torch.randn(64, N, S, S)
+    tgt = torch.rand(64, N, 4) > 0.5
     out_obs, out_tgt = aug(obs, tgt, torch.Generator().manual_seed(2))
     drawn = set()
     for i in range(64):

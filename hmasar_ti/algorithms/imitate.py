@@ -120,6 +120,8 @@ class DihedralAugment:
             perm = [NEIGHBOURS.index((int(m) // 3 - 1, int(m) % 3 - 1)) for m in moved]   # move a -> perm[a]
             inverse.append([perm.index(b) for b in range(len(NEIGHBOURS))])
         self.inverse = torch.tensor(inverse, dtype=torch.int64, device=device)          # (8, 4)
+        self.device = device
+        self.cells = {}                       # map size S -> (8, S*S): the source cell of each cell of the image
 
     @staticmethod
     def transform(x: torch.Tensor, g: int) -> torch.Tensor:
@@ -131,15 +133,23 @@ class DihedralAugment:
         """The target moves (..., 4) of a state, as moves of its image under symmetry g."""
         return targets[..., self.inverse[g]]
 
+    def cell_index(self, size: int) -> torch.Tensor:
+        """(8, size*size): entry [g, p] is the flat cell whose value symmetry g moves to flat cell p."""
+        if size not in self.cells:
+            flat = torch.arange(size * size, device=self.device).reshape(size, size)
+            self.cells[size] = torch.stack([self.transform(flat, g).reshape(-1) for g in range(self.COUNT)])
+        return self.cells[size]
+
     def __call__(self, obs: torch.Tensor, targets: torch.Tensor, gen: torch.Generator):
-        """obs (b, ..., S, S), targets (b, ..., 4) -> both under one symmetry per sample, drawn uniformly."""
-        g = torch.randint(0, self.COUNT, (obs.shape[0],), generator=gen, device=obs.device)
-        out_obs, out_targets = torch.empty_like(obs), torch.empty_like(targets)
-        for k in range(self.COUNT):
-            sel = (g == k).nonzero().squeeze(1)
-            out_obs[sel] = self.transform(obs[sel], k)
-            out_targets[sel] = self.moves(targets[sel], k)
-        return out_obs, out_targets
+        """obs (b, ..., S, S), targets (b, ..., 4) -> both under one symmetry per sample, drawn uniformly.
+        One gather each, so no host sync on a GPU."""
+        b, size = obs.shape[0], obs.shape[-1]
+        g = torch.randint(0, self.COUNT, (b,), generator=gen, device=obs.device)          # (b,)
+        flat = obs.reshape(*obs.shape[:-2], size * size)                                # (b, ..., S*S)
+        cells = self.cell_index(size)[g].view(b, *[1] * (flat.dim() - 2), size * size)  # (b, 1.., S*S)
+        out_obs = flat.gather(-1, cells.expand_as(flat)).view_as(obs)
+        moves = self.inverse[g].view(b, *[1] * (targets.dim() - 2), len(NEIGHBOURS))     # (b, 1.., 4)
+        return out_obs, targets.gather(-1, moves.expand_as(targets))
 
 
 @register("imitate")
