@@ -48,7 +48,7 @@ algo:
   micro_batch: 512
   critic_input: team
   batched_act: auto
-  init_from: runs/imitate3_beta_it620.pt
+  init_from: runs/im_d4_beta_it400.pt
   init_team_size: same
   normalize_advantages: true
   share_actor: false
@@ -57,12 +57,15 @@ algo:
   rollout_steps: 32
   value_norm: true
   team_reward: false
-  finish_bonus: 0.0
+  finish_bonus: 1.0
+  kickstart_coef: 0.0
+  kickstart_decay: 0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
   imitation_target: path
   imitation_epochs: 2
+  imitation_augment: none
   imitation_buffer: 0
   probe_envs: 8
   value_epochs: 2
@@ -90,12 +93,12 @@ curriculum:
   enabled: true
   e_min: 10
   e_max: 250
-  e_start: 10
+  e_start: 250
   patience: 200
   window: 128
   reset_best_on_step: true
 train:
-  name: ft_hct_beta
+  name: ft_hct_d4b_beta
   total_steps: 204800
   max_wall_s: 0
   num_envs: 64
@@ -127,6 +130,7 @@ eval:
   max_steps: 250
   seed: 0
   num_envs: 250
+  temperature: 1.0
 hybrid:
   repeat_count: 3
   window: 10
