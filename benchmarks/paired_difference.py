@@ -18,16 +18,24 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from hmasar_ti.evaluation import EvaluationError, read_rows  # noqa: E402
 from hmasar_ti.intervals import paired_difference  # noqa: E402
 
-SAME = ("scenario", "agents", "episodes", "seeds", "maps", "seed", "max_steps")
+
+def setting(result, row) -> dict:
+    """What two rows must share to be paired: the same episodes (SPEC 1: map and draws per episode index)."""
+    return {"scenario": result.scenario, "agents": result.agents, "episodes": result.episodes,
+            "seeds": result.seeds, "maps": row.get("maps"), "seed": row.get("seed"),
+            "max_steps": row.get("max_steps", 250)}
 
 
-def load_row(path: str, k: int) -> dict:
+def load_row(path: str, k: int):
+    """Row k of an evaluate.py --out file: its RunResult (per-episode success, steps, found; older files'
+    success is derived as evaluation.read_rows does) and its raw row (the evaluation setting)."""
     try:
-        rows = json.loads(Path(path).read_text())["results"]
-    except (OSError, ValueError, KeyError) as exc:
-        raise SystemExit(f"{path}: not an evaluate.py --out file ({exc})")
+        rows = read_rows(Path(path))
+    except EvaluationError as exc:
+        raise SystemExit(str(exc))
     if not 0 <= k < len(rows):
         raise SystemExit(f"{path}: row {k} asked for, the file has {len(rows)}")
     return rows[k]
@@ -40,20 +48,20 @@ def main(argv=None) -> int:
     ap.add_argument("--row-a", type=int, default=0)
     ap.add_argument("--row-b", type=int, default=0)
     args = ap.parse_args(argv)
-    a, b = load_row(args.a, args.row_a), load_row(args.b, args.row_b)
-    for key in SAME:
-        if a.get(key) != b.get(key):
-            raise SystemExit(f"{key} differs: {a.get(key)!r} in {args.a}, {b.get(key)!r} in {args.b}; "
+    (ra, a), (rb, b) = load_row(args.a, args.row_a), load_row(args.b, args.row_b)
+    sa, sb = setting(ra, a), setting(rb, b)
+    for key in sa:
+        if sa[key] != sb[key]:
+            raise SystemExit(f"{key} differs: {sa[key]!r} in {args.a}, {sb[key]!r} in {args.b}; "
                              f"a paired comparison needs the same episodes")
-    per_seed = a["episodes"] // a["seeds"]
-    groups = [i % per_seed for i in range(a["episodes"])]          # the episode index within a seed: its map
-    print(f"{Path(args.a).stem} ({a['policy']}) minus {Path(args.b).stem} ({b['policy']}), {a['scenario']}, "
-          f"{a['agents']} agents, {a['episodes']} paired episodes ({a['seeds']} seeds per map), "
+    per_seed = ra.episodes // ra.seeds
+    groups = [i % per_seed for i in range(ra.episodes)]          # the episode index within a seed: its map
+    print(f"{Path(args.a).stem} ({ra.policy}) minus {Path(args.b).stem} ({rb.policy}), {ra.scenario}, "
+          f"{ra.agents} agents, {ra.episodes} paired episodes ({ra.seeds} seeds per map), "
           f"95 % interval over maps:")
-    for name, key, scale in (("SR", "episode_success", 100.0), ("ASC", "episode_steps", 1.0),
-                             ("AFT", "episode_found", 1.0)):
-        mean, lo, hi = paired_difference([scale * float(v) for v in a[key]], [scale * float(v) for v in b[key]],
-                                         groups)
+    for name, field, scale in (("SR", "success", 100.0), ("ASC", "steps", 1.0), ("AFT", "found", 1.0)):
+        mean, lo, hi = paired_difference(scale * getattr(ra, field).astype(float),
+                                         scale * getattr(rb, field).astype(float), groups)
         print(f"  {name}: {mean:+.2f} [{lo:+.2f}, {hi:+.2f}]")
     return 0
 

@@ -544,7 +544,7 @@ def write_json(results: Sequence[RunResult], path: str | os.PathLike, cfg: Confi
     return path
 
 
-def _read_results(path: Path) -> list[tuple[RunResult, dict]]:
+def read_rows(path: Path) -> list[tuple[RunResult, dict]]:
     """Each result of a file that write_json wrote, with its raw row (which also keeps the evaluation
     setting: maps, seed, max_steps); an EvaluationError names the file and what is wrong."""
     try:
@@ -575,7 +575,7 @@ def _read_results(path: Path) -> list[tuple[RunResult, dict]]:
 def read_json(path: str | os.PathLike) -> list[RunResult]:
     """The results of a file that write_json wrote, with their metrics and intervals as stored (for plotting
     them again, or together with another file's); an EvaluationError names the file and what is wrong."""
-    return [result for result, _ in _read_results(Path(path))]
+    return [result for result, _ in read_rows(Path(path))]
 
 
 def tables_from_files(paths: Sequence[str | os.PathLike]) -> list[RunResult]:
@@ -585,7 +585,7 @@ def tables_from_files(paths: Sequence[str | os.PathLike]) -> list[RunResult]:
     seeds per map); an EvaluationError names the files otherwise."""
     results, source, setting = [], {}, {}
     for path in map(Path, paths):
-        for result, row in _read_results(path):
+        for result, row in read_rows(path):
             if result.agents != 2:
                 continue
             key = (result.policy, result.scenario)

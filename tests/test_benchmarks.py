@@ -26,3 +26,32 @@ def test_benchmark_imports_and_answers_help(script, monkeypatch, capsys):
         module.main()
     assert stop.value.code == 0
     assert "usage:" in capsys.readouterr().out
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_paired_difference_reads_old_and_new_rows_and_refuses_other_episodes(tmp_path, capsys):
+    import json
+    paired = _load("paired_difference")
+    steps_a, steps_b = [100, 250, 120, 80], [250, 250, 130, 90]        # 4 maps, one seed
+    base = {"scenario": "beta", "agents": 2, "episodes": 4, "seeds": 1, "SR": 0.0, "ASC": 0.0,
+            "maps": "m.npz:0:4", "seed": 0, "max_steps": 250}
+    new = dict(base, policy="a", episode_steps=steps_a, episode_found=[6, 5, 6, 6],
+               episode_success=[True, False, True, True])
+    old = dict(base, policy="b", episode_steps=steps_b, episode_found=[4, 5, 6, 6])   # no episode_success
+    (tmp_path / "a.json").write_text(json.dumps({"results": [new]}))
+    (tmp_path / "b.json").write_text(json.dumps({"results": [old]}))
+    assert paired.main([str(tmp_path / "a.json"), str(tmp_path / "b.json")]) == 0
+    out = capsys.readouterr().out
+    # b's success derived from its steps (ended before the limit): 2 of 4, against a's 3 of 4
+    assert "SR: +25.00" in out and "ASC: -42.50" in out and "AFT: +0.50" in out, out
+    (tmp_path / "c.json").write_text(json.dumps({"results": [dict(old, seed=1)]}))
+    with pytest.raises(SystemExit, match="seed differs"):
+        paired.main([str(tmp_path / "a.json"), str(tmp_path / "c.json")])
+    with pytest.raises(SystemExit, match="row 1 asked for"):
+        paired.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--row-b", "1"])
