@@ -11,7 +11,6 @@ run: python benchmarks/paired_difference.py A.json B.json [--row-a K] [--row-b K
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
