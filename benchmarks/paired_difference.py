@@ -53,14 +53,13 @@ def main(argv=None) -> int:
         if sa[key] != sb[key]:
             raise SystemExit(f"{key} differs: {sa[key]!r} in {args.a}, {sb[key]!r} in {args.b}; "
                              f"a paired comparison needs the same episodes")
-    per_seed = ra.episodes // ra.seeds
-    groups = [i % per_seed for i in range(ra.episodes)]          # the episode index within a seed: its map
+    maps = ra.map_of_episode()                                 # the groups the bootstrap resamples
     print(f"{Path(args.a).stem} ({ra.policy}) minus {Path(args.b).stem} ({rb.policy}), {ra.scenario}, "
           f"{ra.agents} agents, {ra.episodes} paired episodes ({ra.seeds} seeds per map), "
           f"95 % interval over maps:")
     for name, field, scale in (("SR", "success", 100.0), ("ASC", "steps", 1.0), ("AFT", "found", 1.0)):
         mean, lo, hi = paired_difference(scale * getattr(ra, field).astype(float),
-                                         scale * getattr(rb, field).astype(float), groups)
+                                         scale * getattr(rb, field).astype(float), maps)
         print(f"  {name}: {mean:+.2f} [{lo:+.2f}, {hi:+.2f}]")
     return 0
 

@@ -162,6 +162,11 @@ class RunResult:
     robot: dict | None = None               # robot-level numbers (robot.summarize_episodes) with --robot
     seeds: int = 1                          # each map played this many times (eval.seed, eval.seed + 1, ...)
 
+    def map_of_episode(self) -> np.ndarray:
+        """(episodes,) the map index of each episode: seeds are stored one after another (merge_seeds), and
+        within a seed episode i is on map i, so this labels the groups a cluster bootstrap resamples."""
+        return np.tile(np.arange(self.episodes // self.seeds), self.seeds)
+
     def row(self, extra: dict | None = None) -> dict:
         out = {"policy": self.policy, "scenario": self.scenario, "agents": self.agents, "episodes": self.episodes,
                "seeds": self.seeds, **{k: list(v) if isinstance(v, tuple) else v for k, v in self.metrics.items()},
@@ -351,12 +356,11 @@ def merge_seeds(first: RunResult, more: Sequence[RunResult]) -> RunResult:
     steps = np.concatenate([r.steps for r in runs])
     found = np.concatenate([r.found for r in runs])
     success = np.concatenate([r.success for r in runs])
-    groups = np.tile(np.arange(first.episodes), len(runs))
     merged = RunResult(first.policy, first.scenario, first.agents, first.episodes * len(runs), steps, found, success,
                        sum(r.wall_s for r in runs), first.actions, positions=first.positions,
                        robot=None if first.robot is None else {**first.robot, "seeds": 1}, seeds=len(runs))
     merged.metrics = compute_metrics(steps, found, success)
-    merged.metrics.update(metric_intervals(steps, found, success, groups=groups))
+    merged.metrics.update(metric_intervals(steps, found, success, groups=merged.map_of_episode()))
     return merged
 
 

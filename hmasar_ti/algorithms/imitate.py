@@ -120,7 +120,6 @@ class DihedralAugment:
             perm = [NEIGHBOURS.index((int(m) // 3 - 1, int(m) % 3 - 1)) for m in moved]   # move a -> perm[a]
             inverse.append([perm.index(b) for b in range(len(NEIGHBOURS))])
         self.inverse = torch.tensor(inverse, dtype=torch.int64, device=device)          # (8, 4)
-        self.device = device
         self.cells = {}                       # map size S -> (8, S*S): the source cell of each cell of the image
 
     @staticmethod
@@ -136,7 +135,7 @@ class DihedralAugment:
     def cell_index(self, size: int) -> torch.Tensor:
         """(8, size*size): entry [g, p] is the flat cell whose value symmetry g moves to flat cell p."""
         if size not in self.cells:
-            flat = torch.arange(size * size, device=self.device).reshape(size, size)
+            flat = torch.arange(size * size, device=self.inverse.device).reshape(size, size)
             self.cells[size] = torch.stack([self.transform(flat, g).reshape(-1) for g in range(self.COUNT)])
         return self.cells[size]
 
