@@ -28,8 +28,8 @@ from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.precision import autocast, resolve_precision  # noqa: E402
-from kernels import paths  # noqa: E402
-from kernels.sampling import sample_categorical  # noqa: E402
+from hmasar_ti.kernels import paths  # noqa: E402
+from hmasar_ti.kernels.sampling import sample_categorical  # noqa: E402
 from bench_maps import SHARED_TRAIN  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 

@@ -23,8 +23,8 @@ import torch  # noqa: E402
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
-from kernels import paths  # noqa: E402
-from kernels.common import I8_3, I32_1, I32_2, I32_3, I32_4, U8_2  # noqa: E402
+from hmasar_ti.kernels import paths  # noqa: E402
+from hmasar_ti.kernels.common import I8_3, I32_1, I32_2, I32_3, I32_4, U8_2  # noqa: E402
 from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 

@@ -68,7 +68,7 @@ def main() -> None:
     policy = make_policy("frontier", cfg)
     env.reset()
     policy.reset(env)
-    from kernels.unicycle import moved_cells
+    from hmasar_ti.kernels.unicycle import moved_cells
     prev = torch.zeros_like(env.agent_pos)
     new_buf = torch.zeros_like(env.agent_pos)
     recorded = []

@@ -22,11 +22,11 @@ from typing import Any, Callable
 
 import torch
 
+from .config import REPO_ROOT, lookup
 from .network import NUM_ACTIONS, Actor
 
 FORMAT = "hmasar_ti-checkpoint"
 VERSION = 1
-REPO_ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = REPO_ROOT / "models"
 LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac", "imitate")
 # the paper's regime (issue 10's second one): each algorithm trained from scratch. Policy `<algo>_scratch` is
@@ -79,11 +79,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
     return ckpt
 
 
-def _get(cfg: dict, dotted: str) -> Any:
-    node: Any = cfg
-    for part in dotted.split("."):
-        node = node[part]
-    return node
+_get = lookup
 
 
 def check_compatible(ckpt: dict, cfg: dict, keys=MATCH_KEYS) -> None:

@@ -16,7 +16,8 @@ from typing import Any, Callable, Iterable
 
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+REPO_ROOT = Path(__file__).resolve().parent.parent   # the checkout: configs/, models/, runs/ and the scripts
+CONFIG_DIR = REPO_ROOT / "configs"
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
 
 MAX_MAP_SIZE = 256      # kernels keep per-agent scratch of H*W cells; larger grids are refused
@@ -39,13 +40,36 @@ class Config(dict):
             raise AttributeError(f"config has no key {name!r}") from exc
 
     def get_path(self, dotted: str) -> Any:
-        node: Any = self
-        for part in dotted.split("."):
-            node = node[part]
-        return node
+        return lookup(self, dotted)
 
     def to_dict(self) -> dict:
         return _plain(self)
+
+
+_REQUIRED = object()
+
+
+def lookup(tree: dict, dotted: str, default: Any = _REQUIRED) -> Any:
+    """tree["a"]["b"]["c"] for "a.b.c". A missing key raises KeyError unless a default is given."""
+    node: Any = tree
+    for part in dotted.split("."):
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif default is _REQUIRED:
+            raise KeyError(dotted)
+        else:
+            return default
+    return node
+
+
+def resolve_path(path: str | os.PathLike) -> Path:
+    """A relative path as given where it exists from the working directory, else from the repo root
+    where it exists there; otherwise as given (so that the error that follows names it)."""
+    path = Path(path).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    rooted = REPO_ROOT / path
+    return rooted if rooted.exists() else path
 
 
 def _plain(node: Any) -> Any:

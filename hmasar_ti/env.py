@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from kernels import episode as episode_kernels
-from kernels import movement, observation, paths, reward, targets, timestamps, visibility
-from kernels import step as step_kernels
+from .kernels import episode as episode_kernels
+from .kernels import movement, observation, paths, reward, targets, timestamps, visibility
+from .kernels import step as step_kernels
 
 from .config import Config
 from .runtime import BoundLaunch, init_taichi

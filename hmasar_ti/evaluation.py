@@ -218,7 +218,7 @@ def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None
     prev = torch.zeros_like(env.agent_pos)
     new = torch.zeros_like(env.agent_pos)
     if tracker is not None or log is not None:
-        from kernels.unicycle import moved_cells
+        from .kernels.unicycle import moved_cells
     finished = 0
     limit = (math.ceil(episodes / num_envs) + 1) * max_steps + 1
     for _ in range(limit):

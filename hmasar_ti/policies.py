@@ -49,7 +49,7 @@ from typing import Callable
 
 import torch
 
-from kernels import belief, belief_search, coordination, paths, rescue, sampling
+from .kernels import belief, belief_search, coordination, paths, rescue, sampling
 
 from .config import Config
 

@@ -302,7 +302,7 @@ class RobotTracker:
     def __init__(self, profile: RobotProfile, num_envs: int, num_agents: int,
                  device: str | torch.device = "cpu", initial_heading: int | str = "north", replay: bool = True,
                  num_episodes: int = 0):
-        from kernels import unicycle as U  # Taichi must be initialised first (runtime.init_taichi)
+        from .kernels import unicycle as U  # Taichi must be initialised first (runtime.init_taichi)
 
         self._U = U
         self.profile = profile

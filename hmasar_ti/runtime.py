@@ -7,13 +7,11 @@ asking later for another arch than the one running is an error too.
 from __future__ import annotations
 
 import os
-from pathlib import Path
-
 import torch
 
-_STATE: dict = {"arch": None}
+from .config import REPO_ROOT
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+_STATE: dict = {"arch": None}
 
 
 class DeviceError(RuntimeError):

@@ -35,13 +35,12 @@ import torch
 from .algorithms import get_algorithm  # importing it registers hct, happo, happo_nc, mappo, masac
 from .algorithms.rollout import Rollout
 from .checkpoint import CheckpointError, export_model, load_checkpoint, save_checkpoint
-from .config import Config, load_config, save_config
+from .config import REPO_ROOT, Config, load_config, lookup, resolve_path, save_config
 from .curriculum import Curriculum
 from .env import SearchEnv
 from .maps import load_maps
 from .precision import describe_precision, device_name, tune_host_allocator
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 # env tensors that are fixed by the map set and config (not saved in a checkpoint)
 _ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs"}
 # scratch the next step overwrites before it reads it (the BFS work arrays; final_obs is read only where an
@@ -63,9 +62,10 @@ def _maps_for(cfg: Config):
     src = cfg.maps.source
     if not src.startswith("generated:"):
         path = src.split(":")[0]
-        if not os.path.exists(path) and not os.path.isabs(path) and (REPO_ROOT / path).exists():
-            src = str(REPO_ROOT / path) + src[len(path):]
-        elif not os.path.exists(path) and cfg.train.fallback_maps:
+        found = resolve_path(path)
+        if found.exists():
+            src = str(found) + src[len(path):]
+        elif cfg.train.fallback_maps:
             print(f"notice: maps.source {src!r} is absent; training on train.fallback_maps "
                   f"{cfg.train.fallback_maps!r} instead", file=sys.stderr)
             src = cfg.train.fallback_maps
@@ -357,9 +357,7 @@ class Trainer:
         if not hasattr(self.algo, "warm_start"):
             raise ValueError(f"algo.init_from is set, but algo.name={self.cfg.algo.name} takes no warm start "
                              f"(hct, happo, happo_nc, mappo and masac do)")
-        path = Path(source)
-        if not path.exists() and not path.is_absolute() and (REPO_ROOT / path).exists():
-            path = REPO_ROOT / path
+        path = resolve_path(source)
         try:
             ckpt = load_checkpoint(path, map_location=self.device)
         except CheckpointError as exc:
@@ -497,10 +495,7 @@ def _tensorboard_writer(log_dir: Path, purge_step: int | None = None):
 
 
 def _dig(cfg: dict, dotted: str):
-    node = cfg
-    for part in dotted.split("."):
-        node = node.get(part) if isinstance(node, dict) else None
-    return node
+    return lookup(cfg, dotted, None)
 
 
 def _num(v: str):

@@ -10,8 +10,8 @@ from hmasar_ti.config import ConfigError
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.evaluation import evaluate
 from hmasar_ti.policies import BeliefPolicy, TargetBelief, make_policy
-from kernels import belief as kb
-from kernels import belief_search as ks
+from hmasar_ti.kernels import belief as kb
+from hmasar_ti.kernels import belief_search as ks
 
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
 WALL, FREE, UNKNOWN = 1, 0, -1

@@ -8,7 +8,7 @@ from conftest import make_cfg, random_maps
 
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.runtime import BoundLaunch
-from kernels import observation
+from hmasar_ti.kernels import observation
 
 # every state tensor a step writes, compared exactly after each step
 STATE = ("known", "last_seen", "episode", "step_count", "found", "spawned", "step_limit", "known_free", "agent_pos",

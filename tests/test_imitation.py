@@ -12,7 +12,7 @@ from conftest import make_cfg, random_maps
 from hmasar_ti.checkpoint import CheckpointError
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.trainer import Trainer
-from kernels import paths
+from hmasar_ti.kernels import paths
 from test_trainer import room_maps, small_cfg
 
 torch.set_num_threads(1)

@@ -9,7 +9,7 @@ from hmasar_ti.runtime import init_taichi
 from reference import bfs
 
 init_taichi("cpu")
-from kernels import paths  # noqa: E402
+from hmasar_ti.kernels import paths  # noqa: E402
 
 
 def two_bfs_term(known, last_seen, now, stale, before, after, toward):

@@ -9,7 +9,7 @@ from conftest import grid, make_cfg, mapset, place_agents
 
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.policies import (POLICIES, FrontierPolicy, Hybrid, Policy, PolicyError, RescuePolicy, make_policy)
-from kernels import paths, rescue, sampling
+from hmasar_ti.kernels import paths, rescue, sampling
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))

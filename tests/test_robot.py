@@ -127,7 +127,7 @@ def test_config_validators():
 def test_layouts_agree_with_the_kernel():
     from hmasar_ti.runtime import init_taichi
     init_taichi("cpu")
-    from kernels import unicycle as U
+    from hmasar_ti.kernels import unicycle as U
     assert U.NUM_LIMITS == R.NUM_LIMITS and U.MAX_REPLAY_TICKS == R.MAX_REPLAY_TICKS
     assert U.HEADING_NAMES == R.HEADING_NAMES
     assert [U.ACTION_TO_HEADING[a] for a in range(4)] == [1, 3, 2, 0]

@@ -32,7 +32,7 @@ def maps():
 def U():
     from hmasar_ti.runtime import init_taichi
     init_taichi("cpu")
-    from kernels import unicycle
+    from hmasar_ti.kernels import unicycle
     return unicycle
 
 

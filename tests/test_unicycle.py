@@ -16,7 +16,7 @@ from hmasar_ti.robot import RobotTracker, cell_centre, load_robot, trajectory_ro
 def U():
     from hmasar_ti.runtime import init_taichi
     init_taichi("cpu")
-    from kernels import unicycle
+    from hmasar_ti.kernels import unicycle
     return unicycle
 
 

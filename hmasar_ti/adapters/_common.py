@@ -2,12 +2,9 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
-from ..config import Config, load_config
+from ..config import Config, load_config, resolve_path
 from ..maps import load_maps
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 # SPEC 2: every observation value lies in [-6.5, 5.5]: own marks -4.5/-5.5/-6.5, tau in [0, 0.3],
 # unknown 0.5, wall 1.0, a teammate 5.5
@@ -15,10 +12,7 @@ OBS_LOW, OBS_HIGH = -6.5, 5.5
 
 
 def _existing(path: str) -> str:
-    """A relative path that is absent from the working directory is taken from the project root."""
-    if not os.path.exists(path) and not os.path.isabs(path) and (REPO_ROOT / path).exists():
-        return str(REPO_ROOT / path)
-    return path
+    return str(resolve_path(path))
 
 
 def build_config(config, overrides=()) -> Config:

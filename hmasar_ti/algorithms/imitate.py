@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import torch
 
-from kernels.common import NEIGHBOURS
+from ..kernels.common import NEIGHBOURS
 
 from ..network import sample_categorical
 from . import register

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import torch
 
-from kernels import paths
+from ..kernels import paths
 
 from ..policies import make_policy
 
