@@ -1,7 +1,8 @@
 """Train a policy: `python train.py --config configs/hct.yaml [key=value ...]` or `--resume runs/<name>`.
 
 Writes runs/<train.name>/ (config.yaml, metrics.csv, curves.png, last.pt, best.pt); see
-hmasar_ti/trainer.py for the loop and hmasar_ti/algorithms/ for HCT and the baselines.
+hmasar_ti/trainer.py for the loop, hmasar_ti/run_folder.py and hmasar_ti/checkpoint.py for the files,
+and hmasar_ti/algorithms/ for HCT and the baselines.
 `python train.py --export runs/<name>/best.pt models/<name>_<scenario>` writes the actor weights,
 config and meta to model.pt there (small; what evaluate.py loads) with the run's config.yaml,
 metrics.csv and curves.png beside it.
@@ -13,11 +14,11 @@ optimiser step; only rank 0 writes the run folder (hmasar_ti/distributed.py).
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import sys
 from pathlib import Path
 
+from hmasar_ti.atomic import atomic_write
 from hmasar_ti.checkpoint import export_model, load_checkpoint
 from hmasar_ti.config import ConfigError, load_config
 from hmasar_ti.distributed import World, launched_by_torchrun
@@ -32,9 +33,8 @@ def export(checkpoint: str, model_dir: str) -> int:
     run = Path(ckpt["path"]).parent
     for name in ("config.yaml", "metrics.csv", "curves.png"):
         if (run / name).is_file():
-            tmp = out / (name + ".tmp")
-            shutil.copyfile(run / name, tmp)
-            os.replace(tmp, out / name)
+            with open(run / name, "rb") as src:
+                atomic_write(out / name, lambda f: shutil.copyfileobj(src, f))
     meta = ckpt.get("meta", {})
     print(f"wrote {out / 'model.pt'} ({(out / 'model.pt').stat().st_size / 1e6:.2f} MB): algo {ckpt['algo']}, "
           f"iteration {meta.get('iteration')}, {meta.get('env_steps')} env steps"

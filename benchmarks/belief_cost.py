@@ -27,7 +27,7 @@ import torch  # noqa: E402
 
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.evaluation import resolve_maps  # noqa: E402
+from hmasar_ti.maps import resolve_eval_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 from hmasar_ti.kernels import belief_search  # noqa: E402
 from sim_throughput import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
@@ -48,7 +48,7 @@ def main() -> None:
 
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", "env.collision=forbid",
                              f"env.scenario={args.scenario}", "env.max_steps=250"])
-    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
+    maps = resolve_eval_maps(cfg)  # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
     source = maps.source
     E, N = args.envs, args.agents
     env = SearchEnv(cfg, maps, E, seed=0, keep_final_obs=False, history_len=int(cfg.hybrid.window))

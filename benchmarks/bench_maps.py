@@ -1,6 +1,6 @@
 """The map source a benchmark runs on: the paper's training file where ../shared is beside the checkout,
 a generated stand-in otherwise. One place for the path, so that every benchmark names the same file.
-(Benchmarks on the validation maps use hmasar_ti.evaluation.resolve_maps instead, as evaluate.py does.)"""
+(Benchmarks on the validation maps use hmasar_ti.maps.resolve_eval_maps instead, as evaluate.py does.)"""
 from __future__ import annotations
 
 from pathlib import Path

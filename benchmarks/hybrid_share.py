@@ -1,6 +1,6 @@
 """How much of a hybrid run the rescue algorithm plays: the hybrid mechanism's handover, measured.
 
-The hybrid (SPEC 4) hands an agent to the rescue algorithm when its cell occurs hybrid.repeat_count times in
+The hybrid (docs/rules.md §Planners) hands an agent to the rescue algorithm when its cell occurs hybrid.repeat_count times in
 its last hybrid.window positions, and back when it reaches the rescue goal. For each policy, one wave of E
 episodes (every environment starts at step 0; only the first episode of each counts) is played with the
 hybrid on the validation maps, and this prints the wave's success rate and mean length, the share of the
@@ -27,7 +27,7 @@ import torch  # noqa: E402
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.checkpoint import default_model_path  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.evaluation import resolve_maps  # noqa: E402
+from hmasar_ti.maps import resolve_eval_maps  # noqa: E402
 from hmasar_ti.policies import POLICIES, make_policy  # noqa: E402
 
 
@@ -74,7 +74,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = load_config(None, ["device=cpu", "env.collision=forbid", f"env.scenario={args.scenario}",
                              "env.max_steps=250"])
-    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
+    maps = resolve_eval_maps(cfg)  # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
     print(f"# hybrid_share: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, scenario "
           f"{args.scenario}, {args.envs} episodes on {Path(maps.source.split(':')[0]).name}, seed {args.seed}")
     print("| policy + hybrid | SR (%) | mean length | agent-steps chosen by rescue | agents that handed over | "

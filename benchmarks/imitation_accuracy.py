@@ -22,11 +22,11 @@ sys.path.insert(0, str(ROOT))
 
 import torch  # noqa: E402
 
-from hmasar_ti.checkpoint import actors_from_checkpoint, load_checkpoint, logits_function  # noqa: E402
+from hmasar_ti.checkpoint import actors_from_checkpoint, load_checkpoint  # noqa: E402
 from hmasar_ti.config import Config, _wrap  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
-from hmasar_ti.policies import make_policy  # noqa: E402
+from hmasar_ti.policies import logits_function, make_policy  # noqa: E402
 from hmasar_ti.precision import autocast, resolve_precision  # noqa: E402
 from hmasar_ti.kernels import paths  # noqa: E402
 from hmasar_ti.kernels.sampling import sample_categorical  # noqa: E402

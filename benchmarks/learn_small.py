@@ -25,8 +25,7 @@ import torch  # noqa: E402
 
 from test_trainer import room_maps, small_cfg, success_rate  # noqa: E402  (the test's own maps and metric)
 
-from hmasar_ti.checkpoint import load_learned  # noqa: E402
-from hmasar_ti.policies import make_policy  # noqa: E402
+from hmasar_ti.policies import load_learned, make_policy  # noqa: E402
 from hmasar_ti.trainer import Trainer  # noqa: E402
 
 BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0", "algo.critic_input=agent",

@@ -25,7 +25,7 @@ import os
 import sys
 from pathlib import Path
 
-FULL_EPISODE = 250    # SPEC's episode length: the curriculum's E_max
+FULL_EPISODE = 250    # the rules' episode length (docs/rules.md §World): the curriculum's E_max
 
 def read_rows(run: Path) -> list[dict]:
     path = run / "metrics.csv"

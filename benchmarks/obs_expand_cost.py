@@ -2,8 +2,8 @@
 
     python benchmarks/obs_expand_cost.py [--envs 1024] [--agents 2] [--repeats 9] [--torch-threads 1]
 
-The idea (issue 11): the step kernel writes one byte per cell of the team map (unknown, wall, or a free cell's
-staleness level), torch expands the codes into SPEC 2's floats through a value table and copies the team map
+The idea: the step kernel writes one byte per cell of the team map (unknown, wall, or a free cell's
+staleness level), torch expands the codes into the floats through a value table and copies the team map
 to every agent, and a small launch writes the agent marks. This measures, in one process with the timed
 repeats interleaved, the fused step as it is (`SearchEnv`, random actions) beside the torch operations of that
 route at the same sizes: the uint8 -> int64 conversion of the codes (index_select wants int64), the table
@@ -53,7 +53,7 @@ def main() -> None:
     for _ in range(10):
         step()
 
-    obs = env.obs  # (E, N, H, W) float32, SPEC 2's values
+    obs = env.obs  # (E, N, H, W) float32, the values
     num_envs, num_agents = obs.shape[0], obs.shape[1]
     cells = obs[0, 0].numel()
     levels = cfg["env"]["stale_steps"] + 4  # unknown, wall, the free cells' staleness levels, spare

@@ -1,6 +1,6 @@
 """Two evaluation rows on the same episodes, compared pair by pair: the difference in SR (and ASC, AFT).
 
-Every policy plays the same episodes (episode i: map i mod M and draws derived from (seed, i), SPEC 1), so
+Every policy plays the same episodes (episode i: map i mod M and draws derived from (seed, i), docs/rules.md §World), so
 the per-episode difference is paired, and its interval (a cluster bootstrap over maps,
 hmasar_ti.intervals.paired_difference) is narrower than two rows' own intervals, which each carry the spread
 of the maps' difficulty. Refuses rows that did not play the same maps, seed, seeds and episode count.
@@ -17,12 +17,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hmasar_ti.evaluation import EvaluationError, read_rows  # noqa: E402
+from hmasar_ti.evaluation import EvaluationError  # noqa: E402
 from hmasar_ti.intervals import paired_difference  # noqa: E402
+from hmasar_ti.results import read_rows  # noqa: E402
 
 
 def setting(result, row) -> dict:
-    """What two rows must share to be paired: the same episodes (SPEC 1: map and draws per episode index)."""
+    """What two rows must share to be paired: the same episodes (docs/rules.md §World: map and draws per episode index)."""
     return {"scenario": result.scenario, "agents": result.agents, "episodes": result.episodes,
             "seeds": result.seeds, "maps": row.get("maps"), "seed": row.get("seed"),
             "max_steps": row.get("max_steps", 250)}
@@ -30,7 +31,7 @@ def setting(result, row) -> dict:
 
 def load_row(path: str, k: int):
     """Row k of an evaluate.py --out file: its RunResult (per-episode success, steps, found; older files'
-    success is derived as evaluation.read_rows does) and its raw row (the evaluation setting)."""
+    success is derived as results.read_rows does) and its raw row (the evaluation setting)."""
     try:
         rows = read_rows(Path(path))
     except EvaluationError as exc:

@@ -1,4 +1,4 @@
-"""The repeat term's cost (kernels/paths.repeat_terms, SPEC 3's i_rep) with one BFS per repeating agent
+"""The repeat term's cost (kernels/paths.repeat_terms, the i_rep) with one BFS per repeating agent
 against the two BFS it took before, on the same states, in one run; the results must be equal.
 
     python benchmarks/repeat_term_cost.py [--envs 1024] [--repeats 7] [--maps ../shared/maps/dungeon_train.npz]

@@ -1,4 +1,4 @@
-"""What SPEC 3's reward pays per agent-step along an episode, and what an early success forgoes.
+"""What the reward pays per agent-step along an episode, and what an early success forgoes.
 
 One wave of E episodes (every environment starts at step 0; only the first episode of each counts) is
 played by a policy on the validation maps. For every step t it records the mean reward per agent-step
@@ -26,7 +26,7 @@ import torch  # noqa: E402
 
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.evaluation import resolve_maps  # noqa: E402
+from hmasar_ti.maps import resolve_eval_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
 
 
@@ -44,7 +44,7 @@ def main() -> None:
 
     cfg = load_config(None, ["device=cpu", "env.collision=forbid", f"env.scenario={args.scenario}",
                              "env.max_steps=250"])
-    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
+    maps = resolve_eval_maps(cfg)  # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
     source = maps.source
     E, T = args.envs, int(cfg.env.max_steps)
     env = SearchEnv(cfg, maps, E, seed=args.seed, keep_final_obs=False, history_len=int(cfg.hybrid.window))

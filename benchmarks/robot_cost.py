@@ -25,9 +25,10 @@ import torch  # noqa: E402
 
 from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
-from hmasar_ti.evaluation import resolve_maps, robot_profile  # noqa: E402
+from hmasar_ti.evaluation import robot_profile  # noqa: E402
+from hmasar_ti.maps import resolve_eval_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
-from hmasar_ti.robot import RobotTracker  # noqa: E402
+from hmasar_ti.robot_tracker import RobotTracker, moved_cells  # noqa: E402
 from sim_throughput import median_time, random_stepper  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
@@ -46,7 +47,7 @@ def main() -> None:
     args = parser.parse_args()
 
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", "env.collision=forbid"])
-    maps = resolve_maps(cfg)      # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
+    maps = resolve_eval_maps(cfg)  # eval.maps, the validation maps (their fallback, with a notice, without ../shared)
     source = maps.source
     E, N = args.envs, args.agents
     env = SearchEnv(cfg, maps, E, seed=0, keep_final_obs=False, history_len=int(cfg.hybrid.window))
@@ -68,7 +69,6 @@ def main() -> None:
     policy = make_policy("frontier", cfg)
     env.reset()
     policy.reset(env)
-    from hmasar_ti.kernels.unicycle import moved_cells
     prev = torch.zeros_like(env.agent_pos)
     new_buf = torch.zeros_like(env.agent_pos)
     recorded = []

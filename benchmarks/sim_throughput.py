@@ -1,10 +1,9 @@
 """Agent-steps per second of a full SearchEnv.step (observation and reward included, random
 actions) against the memory-write bound: the time to write the same observation bytes into a
-preallocated tensor. The fused step (kernels/step.py, the default) and the separate kernels it
-replaced (SearchEnv(fused=False)) run side by side in one process, their timed repeats interleaved,
-so their ratio is measured under the same load. Prints markdown tables; run:
+preallocated tensor, their timed repeats interleaved so that their ratio is measured under the same
+load. Prints markdown tables; run:
 
-    python benchmarks/sim_throughput.py [--envs 64,256,1024,4096] [--repeats 7] [--no-old]
+    python benchmarks/sim_throughput.py [--envs 64,256,1024,4096] [--repeats 7]
 
 The bound is the faster of torch's `fill_` with the current thread count and with one thread (on a
 box whose cores other jobs keep busy, a two-thread fill can be several times slower than one
@@ -36,7 +35,7 @@ from hmasar_ti.runtime import init_taichi  # noqa: E402
 from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 # the offloaded tasks of kernels/step.step_envs in its CPU layout, by task index
-STEP_TASKS = {1: "rules of SPEC 1, one thread per environment", 2: "next episode indices (serial)",
+STEP_TASKS = {1: "rules of docs/rules.md §World, one thread per environment", 2: "next episode indices (serial)",
               3: "masked auto-reset and observation, one thread per environment"}
 
 
@@ -115,33 +114,34 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", default="64,256,1024,4096")
     parser.add_argument("--agents", type=int, default=2)
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda", "vulkan", "metal"),
+                        help="vulkan/metal: Taichi there, the tensors on the CPU, copied at every launch; on a "
+                             "software Vulkan device (lavapipe) the figures say nothing about a GPU")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--steps", type=int, default=20, help="steps per timed repeat")
     parser.add_argument("--scenario", default="alpha")
     parser.add_argument("--breakdown", type=int, default=1024, help="E of the per-task breakdown (0: none)")
-    parser.add_argument("--no-old", action="store_true", help="time the fused step only")
     args = parser.parse_args()
 
     init_taichi(args.device, kernel_profiler=bool(args.breakdown))
     source = training_maps()
     cfg = load_config(None, [f"device={args.device}", f"env.num_agents={args.agents}", f"env.scenario={args.scenario}"])
     maps = load_maps(source)
-    paths = {"new": True} if args.no_old else {"old": False, "new": True}
+    paths = ("step",)
     print(f"# sim_throughput: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f}, torch threads {torch.get_num_threads()}, device {args.device}, "
           f"maps {Path(source).name}, {args.agents} agents, scenario {args.scenario}, median of {args.repeats} "
           f"interleaved repeats of {args.steps} steps")
-    head = "| E | " + " | ".join(f"{p} step ms" for p in paths)
-    head += " | speed-up |" if len(paths) == 2 else " |"
-    head += " agent-steps/s (new) | obs MB | write bound ms (threads / 1 thread) | " + \
+    head = "| E | " + " | ".join(f"{p} ms" for p in paths)
+    head += " |"
+    head += " agent-steps/s | obs MB | write bound ms (threads / 1 thread) | " + \
         " | ".join(f"{p} / bound" for p in paths) + " |"
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     breakdowns = {}
     threads = torch.get_num_threads()
     for num_envs in [int(x) for x in args.envs.split(",")]:
-        envs = {p: SearchEnv(cfg, maps, num_envs, seed=0, fused=f) for p, f in paths.items()}
+        envs = {p: SearchEnv(cfg, maps, num_envs, seed=0) for p in paths}
         dev = next(iter(envs.values())).device
         sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
         fns = {}
@@ -171,9 +171,7 @@ def main() -> None:
         bound_s = min(bound.values())
         mb = target.numel() * 4 / 1e6
         row = f"| {num_envs} | " + " | ".join(f"{step_s[p] * 1e3:.2f}" for p in paths)
-        if len(paths) == 2:
-            row += f" | {step_s['old'] / step_s['new']:.2f}x"
-        row += (f" | {num_envs * args.agents / step_s['new']:,.0f} | {mb:.1f} | {bound_s * 1e3:.2f} "
+        row += (f" | {num_envs * args.agents / step_s['step']:,.0f} | {mb:.1f} | {bound_s * 1e3:.2f} "
                 f"({bound['threads'] * 1e3:.2f} / {bound['one'] * 1e3:.2f}) | ")
         row += " | ".join(f"{bound_s / step_s[p]:.1%}" for p in paths) + " |"
         print(row, flush=True)

@@ -1,8 +1,9 @@
 # Every key of hmasar_ti with its default. Other YAML files in configs/ and
 # `dotted.key=value` overrides may only change keys that exist here.
 
-device: auto              # auto | cpu | cuda: where torch tensors and Taichi kernels run (cuda without a GPU is an error)
-seed: 0                   # base seed of the counter-based random generator (SPEC 1, Randomness)
+device: auto              # auto | cpu | cuda | vulkan | metal (macOS): where Taichi kernels run; torch tensors too, except vulkan/metal (CPU). auto: cuda or cpu; a missing device is an error
+fast_math: true           # Taichi's fast math: the CPU backend may reorder float sums (faster). false: float results equal bit for bit across backends (CPU, Vulkan); true moves the view reward's last bit on the CPU
+seed: 0                   # base seed of the counter-based random generator (docs/rules.md §World, Randomness)
 
 env:
   map_size: 60            # H = W of the grid; smaller maps are padded with walls (kernel limit 256)
@@ -49,7 +50,7 @@ algo:
   adam_eps: 1.0e-5        # Adam epsilon
   ppo_epochs: 5           # passes over the rollout per agent update
   num_minibatches: 1      # minibatches per pass (1 = the whole rollout at once); used only when minibatch_size is 0
-  minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = num_minibatches equal parts. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes (benchmarks/RESULTS.md)
+  minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = num_minibatches equal parts. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes
   micro_batch: 512        # samples per forward/backward pass: a minibatch's gradient is accumulated over chunks of this size (same maths, activations in cache), and every no-grad pass runs in such chunks; 0 = the whole minibatch. 512: fastest per sample in bf16 on the 2-core dev box
   critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
   batched_act: auto       # stacked: the N actors act in one grouped pass (network.stacked_logits) | loop: N calls | auto: stacked on CUDA, loop on the CPU, where the grouped pass measured slower
@@ -62,8 +63,8 @@ algo:
   rollout_steps: 32       # environment steps per environment collected per iteration
   value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
   team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
-  finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (no less than the exploration reward a finished episode forgoes; README "The finish bonus"); 0 = SPEC 3's reward alone
-  kickstart_coef: 0.0     # not in the paper: hct, happo, happo_nc, mappo: weight lambda_0 of kickstarting (Schmitt et al. 2018), a term lambda_k x (-log pi(the teacher's target moves | o)) in every actor's loss, the teacher (algo.teacher, algo.imitation_target) labelling each rollout state; 0 = the paper's loss alone (README "Kickstarting")
+  finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (no less than the exploration reward a finished episode forgoes; docs/departures.md); 0 = the reward alone
+  kickstart_coef: 0.0     # not in the paper: hct, happo, happo_nc, mappo: weight lambda_0 of kickstarting (Schmitt et al. 2018), a term lambda_k x (-log pi(the teacher's target moves | o)) in every actor's loss, the teacher (algo.teacher, algo.imitation_target) labelling each rollout state; 0 = the paper's loss alone (docs/departures.md)
   kickstart_decay: 0      # iterations over which lambda_k falls linearly from kickstart_coef to 0; 0 = constant
   # imitate (DAgger warm start, hmasar_ti/algorithms/imitate.py); teacher and imitation_target also kickstarting's
   teacher: coordinated    # the planner imitated (any registered planner name)
@@ -71,7 +72,7 @@ algo:
   teacher_floor: 0.0      # the teacher's share once the decay is over
   imitation_target: path  # path: -log of the probability mass on every move that starts a shortest path to the teacher's goal | action: cross-entropy on the teacher's one action
   imitation_epochs: 2     # gradient steps per iteration = imitation_epochs x rollout samples / minibatch_size, drawn from the buffer
-  imitation_augment: none # not in the paper (nor is the warm start): d4 = each sampled state and its target moves under one of the grid's 8 rotations / mirrors, drawn per sample (README "The warm start's symmetry augmentation") | none = the stored state
+  imitation_augment: none # not in the paper (nor is the warm start): d4 = each sampled state and its target moves under one of the grid's 8 rotations / mirrors, drawn per sample (docs/departures.md) | none = the stored state
   imitation_buffer: 0     # ring buffer of labelled states, in environment steps (uint8-coded: 3,600 bytes per agent at 60x60); 0 = the rollout alone
   probe_envs: 8           # environments (the first ones) in which the learner always acts alone: their episodes give the learner-alone success rate (over the last 32 iterations)
   value_epochs: 2         # passes over each rollout of the critic's value loss (imitate); the PPO family uses ppo_epochs
@@ -126,8 +127,8 @@ robot:
   step_period_s: 3.5      # seconds per env step: 3.5 s is the shortest half second that fits the slowest step (180 deg turn + one 0.25 m cell) of both profiles (Burger 3.23 s, Waffle Pi 3.37 s)
   control_dt_s: 0.01      # control period of the base controller in the Euler replay (100 Hz; the slowest step must fit 4096 periods)
 
-eval:                     # evaluate.py (SPEC 5, 8); the evaluation always runs env.collision: forbid
-  maps: "../shared/maps/dungeon_train.npz:5413:5663"  # any load_maps source; relative paths are taken from the repo root
+eval:                     # evaluate.py (docs/rules.md §Metrics, §Interfaces); the evaluation always runs env.collision: forbid
+  maps: "../shared/maps/dungeon_train.npz:5413:5663"  # any load_maps source; a relative path as given where it exists, else from the repo root
   fallback_maps: "generated:250:1"  # used (with a notice) when the shipped default eval.maps names a file that is absent (an eval.maps you set that is absent is an error); "" = error instead
   episodes: 250           # episode i runs on map i of the set (must not exceed the set unless cycle_maps)
   cycle_maps: false       # true: more episodes than maps cycle through the set (episode i on map i mod M)
@@ -138,12 +139,12 @@ eval:                     # evaluate.py (SPEC 5, 8); the evaluation always runs 
   num_envs: 250           # environments simulated at once (results do not depend on it)
   temperature: 1.0        # learned policies draw actions from softmax(logits / temperature): 1 = the trained policy's own distribution (the paper), 0 = arg-max; planners ignore it
 
-hybrid:                   # the hybrid decision mechanism (SPEC 4), around learned policies by default
+hybrid:                   # the hybrid decision mechanism (docs/rules.md §Planners), around learned policies by default
   repeat_count: 3         # an agent whose cell occurs this many times ...
   window: 10              # ... among its last this-many positions hands over to the rescue algorithm
 
 planner:                  # the classical planners of hmasar_ti/policies.py
-  rescue_replan: others   # rescue: others = re-plan when another agent's view makes the goal known / refreshes it (SPEC 4) | any = any view, the agent's own too
+  rescue_replan: others   # rescue: others = re-plan when another agent's view makes the goal known / refreshes it (docs/rules.md §Planners) | any = any view, the agent's own too
   gain_radius: 4          # coordinated: Chebyshev radius of the window whose value is a goal's information gain
   stale_weight: 0.0       # coordinated: value of a fully stale known free cell relative to an unknown frontier-side cell while frontiers remain (0 = frontiers first; 1 once no frontier is left)
   distance_cost: 1.0      # coordinated: utility lost per step of path length, in unknown-cell units

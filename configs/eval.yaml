@@ -1,4 +1,4 @@
-# The paper's evaluation protocol (SPEC 5, paper §VI-A): 250 maps, one episode each, at most 250
+# The paper's evaluation protocol (docs/rules.md §Metrics, paper §VI-A): 250 maps, one episode each, at most 250
 # steps, collisions forbidden (the evaluation always forces env.collision: forbid), 2 agents for
 # Tables I and II. The paper's separate test maps are not available: until they are, maps
 # 5413..5662 of the DungeonMaps training file serve as the validation set (evaluate.py falls back

@@ -11,7 +11,7 @@ algo:
   teacher: coordinated
   teacher_decay: 100       # iterations (of 64 envs x 32 steps) over which the teacher's share of the acting falls from 1 ...
   teacher_floor: 0.0       # ... to 0: from then on plain DAgger, the learner acts and the teacher labels
-  imitation_target: path   # every move on a shortest path to the teacher's goal (see README: measured against `action`)
+  imitation_target: path   # every move on a shortest path to the teacher's goal (the alternative is `action`, the teacher's one move)
   imitation_epochs: 4      # 32 gradient steps of 512 samples per iteration, drawn from the buffer
   minibatch_size: 512
   imitation_buffer: 65536  # environment steps of labelled states (x 2 agents x 3,600 bytes = 472 MB at 60x60)

@@ -1,5 +1,5 @@
-"""Checkpoints: atomic save/load, the config they were trained with, mismatch errors, and the
-learned-policy loader that `evaluate.py --policy NAME --checkpoint PATH` goes through.
+"""Checkpoint files: atomic save and load, the trained actors with their metadata, and the checks that
+a checkpoint fits the config it is used with (evaluation, a warm start, a resume).
 
 A checkpoint is one `torch.save`d dict:
 
@@ -11,26 +11,28 @@ A checkpoint is one `torch.save`d dict:
     meta        iteration, env_steps, curriculum E, wall time, ...
     algo_state, curriculum, trainer   (kind "train" only)
 
-Files are written to `PATH.tmp` and renamed over PATH (os.replace), so a kill leaves either the
-old or the new file, never a broken one.
+Files are written through hmasar_ti/atomic.py (a temporary file beside the target, fsync'd, then
+renamed over it), so a kill leaves either the old or the new file, never a broken one.
 """
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import torch
 
-from .config import REPO_ROOT, lookup
-from .network import NUM_ACTIONS, Actor
+from .atomic import atomic_write
+from .config import REPO_ROOT, load_config, lookup
+from .network import Actor
 
 FORMAT = "hmasar_ti-checkpoint"
 VERSION = 1
 MODELS_DIR = REPO_ROOT / "models"
 LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac", "imitate")
-# the paper's regime (issue 10's second one): each algorithm trained from scratch. Policy `<algo>_scratch` is
-# `<algo>`'s network read from models/<algo>_scratch_<scenario>, so both regimes sit side by side in the tables
+# the paper's regime: each algorithm trained from scratch. Policy `<algo>_scratch` is `<algo>`'s network
+# read from models/<algo>_scratch_<scenario>, so both regimes sit side by side in the tables
 SCRATCH_SUFFIX = "_scratch"
 SCRATCH_POLICIES = tuple(n + SCRATCH_SUFFIX for n in LEARNED_POLICIES if n != "imitate")
 
@@ -41,6 +43,8 @@ def trained_algo(name: str) -> str:
 
 # what a policy must agree on with the environment it is evaluated in
 MATCH_KEYS = ("env.num_agents", "env.map_size")
+# the config sections a resumed run must share with the run that wrote its last.pt
+RESUME_SECTIONS = ("algo", "env", "network", "curriculum")
 
 
 class CheckpointError(ValueError):
@@ -50,12 +54,12 @@ class CheckpointError(ValueError):
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+
+    def write(f) -> None:
         torch.save({"format": FORMAT, "version": VERSION, **payload}, f)
         f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+        os.fsync(f.fileno())   # a resume state must survive a power cut, not only a kill
+    atomic_write(path, write)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
@@ -82,18 +86,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
 _get = lookup
 
 
-def check_compatible(ckpt: dict, cfg: dict, keys=MATCH_KEYS) -> None:
-    """Raise CheckpointError naming every key in `keys` where the checkpoint's config and `cfg` differ."""
-    trained = ckpt["config"]
-    problems = []
-    for key in keys:
-        a, b = _get(trained, key), _get(cfg, key)
-        if a != b:
-            what = {"env.num_agents": "agent count", "env.map_size": "observation size (env.map_size)"}.get(key, key)
-            problems.append(f"{what}: trained with {key}={a}, asked for {key}={b}")
-    if problems:
-        raise CheckpointError(f"checkpoint {ckpt.get('path', '?')} does not fit this config: " + "; ".join(problems)
-                              + ". Use a checkpoint trained for this setting or change the config to match.")
+def _dig(cfg: dict, dotted: str):
+    return lookup(cfg, dotted, None)
 
 
 def export_model(ckpt: dict, path: str | os.PathLike) -> None:
@@ -128,7 +122,7 @@ def missing_model_message(name: str, cfg: dict, models_dir: Path | None = None) 
             f"or pass --checkpoint PATH")
 
 
-# ---------------------------------------------------------------------------- evaluation policy
+# ---------------------------------------------------------------------------- trained actors
 def actors_from_checkpoint(ckpt: dict) -> tuple[list[Actor], bool]:
     """The trained actor(s) of a checkpoint (on the CPU, eval mode) and whether they are shared."""
     actors = []
@@ -139,33 +133,22 @@ def actors_from_checkpoint(ckpt: dict) -> tuple[list[Actor], bool]:
     return actors, bool(ckpt["policy"]["shared"])
 
 
-def logits_function(actors: list[Actor], shared: bool) -> Callable[[torch.Tensor], torch.Tensor]:
-    """obs (E, N, S, S) -> logits (E, N, 4) of the actor(s); moves them to the observation's device."""
-    placed = {"device": None}
-
-    def logits(obs: torch.Tensor) -> torch.Tensor:
-        E, N = obs.shape[:2]
-        with torch.no_grad():
-            if placed["device"] != obs.device:   # once, not every step
-                for a in actors:
-                    a.to(obs.device)
-                placed["device"] = obs.device
-            if shared:
-                return actors[0](obs.flatten(0, 1)).view(E, N, NUM_ACTIONS)       # (E, N, 4)
-            return torch.stack([actors[i](obs[:, i]) for i in range(N)], 1)       # (E, N, 4)
-    return logits
+@dataclass
+class TrainedActors:
+    """The actors of a checkpoint, ready for evaluation: one per agent, or one `shared` by all
+    `num_agents` agents it was trained for; `path` is the file they came from, `meta` its meta."""
+    actors: list[Actor]
+    shared: bool
+    num_agents: int
+    path: str
+    meta: dict = field(default_factory=dict)
 
 
-def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: bool = False):
-    """The evaluation policy of checkpoint `path` (a train or model checkpoint, or a run folder) for `cfg`.
-
-    Returns a `hmasar_ti.policies.LearnedPolicy` (reset(env), act(env) -> (E, N) actions drawn by
-    roulette-wheel selection with the counter-based sampler of kernels/sampling.py, so results do not
-    depend on the batch size), at cfg.eval.temperature (`greedy`: the arg-max). `path` None takes the
-    shipped model `models/<name>_<scenario>/model.pt`.
+def load_trained_actors(name: str, path: str | os.PathLike | None, cfg: dict) -> TrainedActors:
+    """The actors that policy `name` takes from checkpoint `path` (a train or model checkpoint, or a run
+    folder) for `cfg`; `path` None takes the shipped model `models/<name>_<scenario>/model.pt`.
     Raises CheckpointError when the checkpoint was trained by another algorithm, or for another agent
     count or map size than `cfg` asks for."""
-    from .policies import LearnedPolicy  # noqa: PLC0415 - policies imports this module lazily
     if path is None:
         path = default_model_path(name, cfg)
         if not path.is_file():
@@ -180,21 +163,66 @@ def load_learned(name: str, path: str | os.PathLike | None, cfg: dict, greedy: b
     agents = _get(ckpt["config"], "env.num_agents")
     if not shared and len(actors) != agents:
         raise CheckpointError(f"checkpoint {ckpt['path']} holds {len(actors)} actors for {agents} agents")
-    policy = LearnedPolicy(cfg, logits_function(actors, shared), agents, name=name, source=ckpt["path"],
-                           greedy=greedy, temperature=float(_get(cfg, "eval.temperature")))
-    policy.meta = ckpt.get("meta", {})
-    return policy
+    return TrainedActors(actors, shared, agents, ckpt["path"], ckpt.get("meta", {}))
 
 
-def _register() -> None:
-    """Hook the loader into hmasar_ti.policies (its load_learned calls it)."""
-    try:
-        from . import policies  # noqa: PLC0415
-    except ImportError:
-        return
-    hook = getattr(policies, "register_learned_loader", None)
-    if hook is not None:
-        hook(load_learned)
+# ---------------------------------------------------------------------------- fit to a config
+def check_compatible(ckpt: dict, cfg: dict, keys=MATCH_KEYS) -> None:
+    """Raise CheckpointError naming every key in `keys` where the checkpoint's config and `cfg` differ."""
+    trained = ckpt["config"]
+    problems = []
+    for key in keys:
+        a, b = _get(trained, key), _get(cfg, key)
+        if a != b:
+            what = {"env.num_agents": "agent count", "env.map_size": "observation size (env.map_size)"}.get(key, key)
+            problems.append(f"{what}: trained with {key}={a}, asked for {key}={b}")
+    if problems:
+        raise CheckpointError(f"checkpoint {ckpt.get('path', '?')} does not fit this config: " + "; ".join(problems)
+                              + ". Use a checkpoint trained for this setting or change the config to match.")
 
 
-_register()
+def warm_start_state(ckpt: dict, cfg: dict) -> dict:
+    """What `algo.init_from` takes from checkpoint `ckpt` into a run of config `cfg` (plain dict): its
+    algo_state, or {"actors": [...]} of a model checkpoint. Raises CheckpointError when it was trained
+    for another agent count, map size or network; `algo.init_team_size: any` accepts another agent
+    count from a checkpoint with one shared actor."""
+    trained = ckpt["config"]
+    # the observation (docs/rules.md §Observation) and the team critic's input have the same shape for every team size, so
+    # a deliberate transfer (algo.init_team_size: any) may start N agents from one shared actor
+    other_size = _dig(cfg, "algo.init_team_size") == "any"
+    keys = ("env.map_size", "network") if other_size else ("env.num_agents", "env.map_size", "network")
+    problems = [f"{key}: checkpoint {_dig(trained, key)!r}, this run {_dig(cfg, key)!r}"
+                for key in keys if _dig(trained, key) != _dig(cfg, key)]
+    if problems:
+        raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems)
+                              + (" (algo.init_team_size=any starts another team size from a shared actor)"
+                                 if any(p.startswith("env.num_agents") for p in problems) else ""))
+    state = ckpt.get("algo_state") or {"actors": ckpt["policy"]["actors"]}
+    if _dig(trained, "env.num_agents") != _dig(cfg, "env.num_agents") and len(state["actors"]) != 1:
+        raise CheckpointError(f"algo.init_from {ckpt['path']}: algo.init_team_size=any starts "
+                              f"{_dig(cfg, 'env.num_agents')} agents from one shared actor, and this "
+                              f"checkpoint holds {len(state['actors'])} (one per agent of its team)")
+    return state
+
+
+def check_resumable(ckpt: dict, cfg: dict, run_dir: str | os.PathLike, world_size: int) -> None:
+    """Raise ValueError unless `ckpt` (a run's last.pt) can resume the run in `run_dir` with config `cfg`
+    (plain dict) in `world_size` processes: a train checkpoint, the same algo, env, network and
+    curriculum sections, the same world size."""
+    if ckpt["kind"] != "train":
+        raise ValueError(f"{ckpt['path']} is a {ckpt['kind']} checkpoint; --resume needs a run's last.pt")
+    saved = ckpt["config"]
+    defaults = load_config(None).to_dict()
+    for key in RESUME_SECTIONS:
+        # a key added to configs/default.yaml after the run started is no difference while it keeps its
+        # default (the code's behaviour before the key existed); any other change is
+        changed = [k for k in set(saved[key]) | set(cfg[key])
+                   if saved[key].get(k, defaults[key].get(k)) != cfg[key].get(k)]
+        if changed:
+            raise ValueError(f"cannot resume {run_dir}: its config section {key!r} differs from this one "
+                             f"in {', '.join(f'{key}.{k}' for k in sorted(changed))}")
+    saved_world = int(ckpt["trainer"].get("world_size", 1))
+    if saved_world != world_size:
+        raise ValueError(f"cannot resume {run_dir}: it was trained with world_size {saved_world} "
+                         f"({'a plain python train.py' if saved_world == 1 else f'torchrun --nproc_per_node {saved_world}'}), "
+                         f"this run has world_size {world_size}")

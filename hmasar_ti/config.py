@@ -11,6 +11,7 @@ import copy
 import difflib
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
@@ -119,6 +120,14 @@ def _choice(*options: str) -> Callable[[Any], str | None]:
     return check
 
 
+def _device(v: Any) -> str | None:
+    # metal is Apple's GPU API: Taichi offers it on macOS only
+    options = ("auto", "cpu", "cuda", "vulkan") + (("metal",) if sys.platform == "darwin" else ())
+    if v in options:
+        return None
+    return "one of " + ", ".join(options) + ("" if v != "metal" else " (metal exists on macOS only)")
+
+
 def _probability(v: Any) -> str | None:
     return _float_range(0.0, 1.0)(v) and "a probability in [0, 1]"
 
@@ -140,7 +149,7 @@ def _string(v: Any) -> str | None:
 
 # Range checks beyond the type of the default. Keys absent here are checked by type alone.
 VALIDATORS: dict[str, Callable[[Any], str | None]] = {
-    "device": _choice("auto", "cpu", "cuda"),
+    "device": _device,
     "seed": _int_range(0, 2**32 - 1),
     "env.map_size": _int_range(4, MAX_MAP_SIZE),
     "env.num_agents": _int_range(1, MAX_AGENTS),

@@ -33,6 +33,8 @@ import os
 import torch
 import torch.distributed as dist
 
+from .runtime import DeviceError, resolve_device
+
 EPISODE_SPACE = 2**31 - 1            # SearchEnv's episode indices are int32
 GENERATOR_STRIDE = 1_000_003
 # keys of an algorithm's state_dict that belong to its rank (imitate's planner state and probe counters)
@@ -74,23 +76,25 @@ class World:
         torch sees a GPU). Returns (the World, the device string this rank trains on)."""
         rank, size, local = (int(os.environ[k]) for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK"))
         name = str(device)
+        pinned = os.environ.get("CUDA_VISIBLE_DEVICES")
         if name.startswith("cuda") or name == "auto":
             # Taichi's CUDA back end takes the first visible GPU and has no device argument, so each rank
             # sees only its own GPU (as cuda:0 for torch too); this must precede CUDA's initialisation
             pinned = _pin_visible_gpu(local)
-        if name == "auto":
-            name = "cuda" if torch.cuda.is_available() else "cpu"
-        if name.startswith("cuda"):
-            if not torch.cuda.is_available():
-                raise DistributedError(f"device {device!r} was asked for but local rank {local} sees no CUDA GPU "
-                                       f"(CUDA_VISIBLE_DEVICES={pinned!r}); use device=cpu, or at most as many "
-                                       f"processes per node as GPUs")
+        try:
+            # whichever cuda index was named, the rank's own GPU is cuda:0 once pinned
+            tdev = resolve_device("cuda" if name.startswith("cuda") else name)
+        except DeviceError as exc:
+            if not name.startswith("cuda"):
+                raise DistributedError(str(exc)) from None
+            raise DistributedError(f"device {device!r} was asked for but local rank {local} sees no CUDA GPU "
+                                   f"(CUDA_VISIBLE_DEVICES={pinned!r}); use device=cpu, or at most as many "
+                                   f"processes per node as GPUs") from None
+        if tdev.type == "cuda":
             torch.cuda.set_device(0)
             backend, dev = "nccl", "cuda:0"
-        elif name == "cpu":
-            backend, dev = "gloo", "cpu"
         else:
-            raise DistributedError(f"device {device!r} is not one of auto, cpu, cuda")
+            backend, dev = "gloo", "cpu"
         if not dist.is_initialized():
             dist.init_process_group(backend, rank=rank, world_size=size,
                                     timeout=datetime.timedelta(seconds=timeout_s))

@@ -1,17 +1,19 @@
 """SearchEnv: E batched HMA-SAR episodes whose state lives in torch tensors stepped by Taichi kernels.
 
 Data flows one way: the map set becomes device tensors once; every step hands the same
-tensors zero-copy to the kernels of `kernels/` in the order of SPEC 1 (agents move,
+tensors zero-copy to the kernels of `kernels/` in the order of docs/rules.md §World (agents move,
 targets move, views refresh the known map, targets are found or spawn), then the
 reward, the auto-reset of finished environments and the observation. Nothing is
 copied between host and device per step and no Python loop runs over environments,
 agents, targets or cells.
 
-By default (`fused`) a step is one launch of `kernels/step.step_envs`, compiled once per
-configuration (sizes as compile-time constants), its tensor arguments bound once, and the
-auto-reset masked on the device: no value is read back to the host to decide it. `fused=False`
-runs the separate kernels of each rule with a `done.any()` read per step, as before: the
-reference the fused step is tested against, bit for bit.
+A step is one launch of `kernels/step.step_envs`, compiled once per configuration (sizes as
+compile-time constants), its tensor arguments bound once, and the auto-reset masked on the device:
+no value is read back to the host to decide it. Every user of the simulator (training, evaluation,
+rendering, the PettingZoo and TorchRL adapters) runs this one step; the separate kernels of each
+rule, composed one launch per rule, are the reference it is tested against bit for bit
+(tests/reference_step.py). `hold_finished` leaves a finished episode as it ended instead of
+starting the next one (a replay, or an API with one episode per reset).
 
 The tensors that `reset` and `step` return are the environment's own buffers,
 overwritten by the next step: copy what must outlive it.
@@ -24,11 +26,11 @@ import numpy as np
 import torch
 
 from .kernels import episode as episode_kernels
-from .kernels import movement, observation, paths, reward, targets, timestamps, visibility
+from .kernels import observation, timestamps, visibility
 from .kernels import step as step_kernels
 
 from .config import Config
-from .runtime import BoundLaunch, init_taichi
+from .runtime import BoundLaunch, init_taichi, running_arch
 
 INDEX_LIMIT = 2 ** 31   # flat cell indices over (E, N, H, W) are int32 in the kernels
 MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int32)  # action -> (d_row, d_col)
@@ -50,6 +52,13 @@ class StepInfo:
     episode_index: torch.Tensor    # int32: the episode index that finished (valid where done)
 
 
+def observation_argument(obs: torch.Tensor, width: int, cell_threads: bool) -> torch.Tensor:
+    """The observation tensor (E, N, H, W) float32 as the observation kernels take it: flat, and
+    viewed as int64 where they store float pairs (kernels/observation.packs)."""
+    flat = obs.view(-1)
+    return flat.view(torch.int64) if observation.packs(width, cell_threads) else flat
+
+
 def _pad_maps(walls: np.ndarray, size: int, source: str) -> np.ndarray:
     walls = np.asarray(walls)
     if walls.ndim != 3:
@@ -65,25 +74,21 @@ def _pad_maps(walls: np.ndarray, size: int, source: str) -> np.ndarray:
 
 
 class SearchEnv:
-    """Batched search-and-rescue world of SPEC 1-3 behind the interface of SPEC 8."""
+    """Batched search-and-rescue world of docs/rules.md §World-3 behind the interface of docs/rules.md §Interfaces.
 
-    # step with kernels.step.step_envs (one launch, compile-time sizes, reset masked on the device);
-    # False runs the separate kernels of each rule, as before (the reference for tests and benchmarks).
-    # A subclass that overrides _start (to hold finished episodes, e.g. rendering's and PettingZoo's)
-    # gets the separate kernels: the fused step restarts episodes without calling _start.
-    fused = True
+    hold_finished: a finished environment keeps its episode as it ended (its state, its episode
+    index; `obs` is that episode's last observation) instead of starting the next episode, for a
+    replay or an API with one episode per reset, which stop stepping it. Settable between steps."""
 
     def __init__(self, cfg: Config, maps, num_envs: int, seed: int | None = None, device: str | None = None,
-                 keep_final_obs: bool = True, history_len: int | None = None, fused: bool | None = None):
+                 keep_final_obs: bool = True, history_len: int | None = None, hold_finished: bool = False):
         self.cfg = cfg
-        if fused is not None:
-            self.fused = bool(fused)
-        if type(self)._start is not SearchEnv._start:
-            self.fused = False
+        self.hold_finished = bool(hold_finished)
         env = cfg.env
         if not isinstance(num_envs, int) or num_envs < 1:
             raise EnvError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.device = init_taichi(cfg.device if device is None else device)
+        self.device = init_taichi(cfg.device if device is None else device, fast_math=cfg.fast_math)
+        self.taichi_arch = running_arch()   # cpu, cuda, vulkan or metal: vulkan and metal keep tensors on the CPU
         self.seed = int(cfg.seed if seed is None else seed) & 0xFFFFFFFF
         self.num_envs = E = num_envs
         self.num_agents = N = env.num_agents
@@ -147,7 +152,7 @@ class SearchEnv:
         self.reward = torch.zeros((E, N), dtype=torch.float32, device=dev)
         self.obs = torch.zeros((E, N, S, S), dtype=torch.float32, device=dev)
         self.final_obs = torch.zeros_like(self.obs) if keep_final_obs else None
-        # done, success and truncated of the last step as rows of one tensor: the fused step returns
+        # done, success and truncated of the last step as rows of one tensor: the step returns
         # them as bools with one conversion
         self._flags = torch.zeros((3, E), dtype=torch.uint8, device=dev)
         self.done, self._success, self._truncated = self._flags
@@ -161,8 +166,7 @@ class SearchEnv:
         self._ep_steps, self._ep_found, self._ep_index = self._ep_stats
         self.limit_lo = self.limit_hi = env.max_steps
         self._started = False
-        if self.fused:
-            self._bind_fused()
+        self._bind_step()
 
     # ------------------------------------------------------------------ public API
     def set_step_limits(self, lo: int, hi: int) -> None:
@@ -191,61 +195,14 @@ class SearchEnv:
         if not self._started:
             raise EnvError("call reset() before step()")
         actions = self._check_actions(actions)
-        if self.fused:
-            self._step_fused(actions)
-            done, success, truncated = self._flags.bool()   # new tensors: callers may keep them (TorchRL does)
-            info = StepInfo(self._ep_steps, self._ep_found, success, truncated, self.collided.bool(), self.final_obs,
-                            self._ep_index)
-            return self.obs, self.reward, done, info
-        cfg, rcfg = self.cfg.env, self.cfg.reward
-        # (1) agents move in index order
-        movement.move_agents(self.maps, self.episode, self.step_count, self.agent_pos, actions, self.history,
-                             self.collided, self.repeating, rcfg.repeat_count, rcfg.repeat_window)
-        # (2) targets random-walk
-        targets.walk_targets(self.maps, self.episode, self.step_count, self.target_pos, self.seed)
-        # (3) views: reward terms against the old map, then the refresh
-        self._view(self.all_envs)
-        # (4) detection, then the beta spawn
-        targets.detect_and_spawn(self.maps, self.known, self.last_seen, self.episode, self.step_count,
-                                 self.agent_pos, self.view_r, self.target_pos, self.found, self.found_by,
-                                 self.spawned, self.known_free, self.free_count, self.seed,
-                                 float(cfg.beta_spawn), cfg.beta_min_explored)
-        paths.repeat_terms(self.known, self.last_seen, self.step_count, self.agent_pos, self.history,
-                           self.repeating, self.repeat_term, self.bfs_dist, self.bfs_queue, cfg.stale_steps,
-                           int(rcfg.repeat_sign == "toward"))
-        reward.combine_reward(self.new_cells, self.collided, self.repeat_term, self.found_by, self.freshness,
-                              self.reward, rcfg.explore_scale, rcfg.explore_weight, rcfg.collision_weight,
-                              rcfg.repeat_weight, rcfg.find_reward, rcfg.view_weight, rcfg.view_offset)
-        # episode ends
-        success = self.found >= self.num_targets
-        truncated = (self.step_count >= self.step_limit) & ~success
-        done = success | truncated
-        collided = self.collided.bool()
-        if self.collision_reset:
-            crashed = collided.any(1)
-            done = done | crashed
-            truncated = truncated & ~crashed   # a collision is a termination, even on the last step
-        self.done.copy_(done)
-        # one flag read (free on the CPU, one sync on CUDA) skips the reset launches in most steps
-        if bool(self.done.any()):
-            self._ep_steps.copy_(self.step_count)
-            self._ep_found.copy_(self.found)
-            self._ep_index.copy_(self.episode)
-            if self.final_obs is not None:
-                observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
-                                              self.agent_pos, self.history, self.final_obs.view(-1), self.done,
-                                              cfg.stale_steps, self.map_size, self.map_size, False)
-            # auto-reset: finished environments take the next unused episode indices, in index order
-            rank = torch.cumsum(self.done, 0, dtype=torch.int64) - 1
-            self.episode.copy_(torch.where(done, self.next_episode + rank, self.episode.to(torch.int64)))
-            self.next_episode += rank[-1] + 1
-            self._start(self.done)
-        self._build_obs()
-        info = StepInfo(self._ep_steps, self._ep_found, success, truncated, collided, self.final_obs, self._ep_index)
+        self._launch_step(actions)
+        done, success, truncated = self._flags.bool()   # new tensors: callers may keep them (TorchRL does)
+        info = StepInfo(self._ep_steps, self._ep_found, success, truncated, self.collided.bool(), self.final_obs,
+                        self._ep_index)
         return self.obs, self.reward, done, info
 
     def snapshot(self) -> dict:
-        """The state as numpy arrays (SPEC 8); for tests and tools, not for the inner loop."""
+        """The state as numpy arrays (docs/rules.md §Interfaces); for tests and tools, not for the inner loop."""
         walls = self.maps[(self.episode % self.num_maps).long()]
         out = {
             "walls": walls,
@@ -301,70 +258,66 @@ class SearchEnv:
         self._build_obs()
         return self.obs
 
-    def _bind_fused(self, cuda_layout: bool | None = None) -> None:
-        """The tensor arguments of the fused step, bound once: they are the env's own buffers, updated
-        in place (load_env_state copies into them too), so only the actions change between calls.
-        cuda_layout (default: on CUDA) picks the kernels' CUDA loop structure; tests run it on the CPU."""
+    def _bind_step(self, gpu_layout: bool | None = None) -> None:
+        """The tensor arguments of the step, bound once: they are the env's own buffers, updated in
+        place (load_env_state copies into them too), so only the actions change between calls.
+        gpu_layout (default: wherever Taichi runs on another arch than the CPU: cuda, vulkan, metal)
+        picks the kernels' GPU loop structure; tests run it on the CPU too.
+
+        Each storage is passed once, never as two views (kernels/observation.py says why)."""
         E, N, S = self.num_envs, self.num_agents, self.map_size
-        # obs as int64 float pairs (kernels/observation.write_observation); unread for an odd H*W
-        obs64 = (self.obs.view(-1).view(torch.int64) if S * S % 2 == 0
-                 else torch.zeros(1, dtype=torch.int64, device=self.device))
-        final = self.final_obs if self.final_obs is not None else self.obs
+        gpu = self.taichi_arch != "cpu" if gpu_layout is None else bool(gpu_layout)
+        obs = observation_argument(self.obs, S, gpu)
+        # not touched without keep_final_obs; a buffer of its own, not a view of obs
+        final = (self.final_obs.view(-1) if self.final_obs is not None
+                 else torch.zeros(1, dtype=torch.float32, device=self.device))
         # the repeat term's search rows, all -1 between steps (each search resets the cells it touched)
         self._repeat_dist = torch.full((E, N, S * S), -1, dtype=torch.int32, device=self.device)
-        flat = (self.known.view(-1), self.last_seen.view(-1))
         stale = self.cfg.env.stale_steps
         self._value_table = torch.zeros(stale + 4, dtype=torch.float32, device=self.device)
         observation.value_table(self._value_table, stale)
-        self._fused_before = (self.maps, self.map_start, self.free_count, self.radius_choices, self.disc, self.known,
-                              self.last_seen, *flat, self.episode, self.step_count, self.found, self.spawned,
+        self._step_before = (self.maps, self.map_start, self.free_count, self.radius_choices, self.disc, self.known,
+                              self.last_seen, self.episode, self.step_count, self.found, self.spawned,
                               self.step_limit, self.known_free, self.agent_pos, self.history, self.target_pos)
-        self._fused_after = (self.view_r, self.sight, self.collided, self.repeating, self.new_cells, self.freshness,
+        self._step_after = (self.view_r, self.sight, self.collided, self.repeating, self.new_cells, self.freshness,
                              self.found_by, self.repeat_term, self.reward, self._repeat_dist, self.bfs_queue,
-                             self._flags, self._ep_stats, self.next_episode, self.obs.view(-1), obs64, final.view(-1),
-                             self._value_table)
-        cuda = self.device.type == "cuda" if cuda_layout is None else bool(cuda_layout)
+                             self._flags, self._ep_stats, self.next_episode, obs, final, self._value_table)
         # compile-time sizes and switches: one compiled step per configuration
-        self._fused_static = (N, self.num_targets, S, S, self.history.shape[2], len(self.disc), self.alpha,
-                              self.collision_reset, self.final_obs is not None, not cuda, cuda)
-        self._obs_args = (*flat, self._value_table, self.step_count, self.agent_pos, self.history, self.obs.view(-1),
-                          obs64)
-        self._obs_static = (N, S, S, self.history.shape[2], cuda)
+        self._step_static = (N, self.num_targets, S, S, self.history.shape[2], len(self.disc), self.alpha,
+                              self.collision_reset, self.final_obs is not None, not gpu, gpu)
+        self._obs_args = (self.known, self.last_seen, self._value_table, self.step_count, self.agent_pos, self.history,
+                          obs)
+        self._obs_static = (N, S, S, self.history.shape[2], gpu)
         self._actions = torch.zeros((E, N), dtype=torch.int32, device=self.device)
         self._launch = None   # BoundLaunch of the step, made at the first step (False: the plain call)
 
-    # Taichi types of step_envs' scalar arguments, in the order of _fused_scalars
-    _FUSED_SCALAR_TYPES = ("uint", "int", "int", "int", "int", "float", "int", "float", "int", "int", "int",
-                           "float", "float", "float", "float", "float", "float", "float")
+    # Taichi types of step_envs' scalar arguments, in the order of _step_scalars
+    _STEP_SCALAR_TYPES = ("uint", "int", "int", "int", "int", "float", "int", "float", "int", "int", "int",
+                          "float", "float", "float", "float", "float", "float", "float", "int")
 
-    def _fused_scalars(self) -> tuple:
+    def _step_scalars(self) -> tuple:
         cfg, rcfg = self.cfg.env, self.cfg.reward
         return (self.seed, cfg.stale_steps, rcfg.repeat_count, rcfg.repeat_window, int(rcfg.repeat_sign == "toward"),
                 float(cfg.beta_spawn), cfg.beta_min_explored, float(cfg.start_radius), cfg.target_exclusion_radius,
                 self.limit_lo, self.limit_hi, rcfg.explore_scale, rcfg.explore_weight, rcfg.collision_weight,
-                rcfg.repeat_weight, rcfg.find_reward, rcfg.view_weight, rcfg.view_offset)
+                rcfg.repeat_weight, rcfg.find_reward, rcfg.view_weight, rcfg.view_offset, int(not self.hold_finished))
 
-    def _step_fused(self, actions: torch.Tensor) -> None:
-        scalars = self._fused_scalars()
-        if self._launch is None and self.device.type == "cpu":
+    def _launch_step(self, actions: torch.Tensor) -> None:
+        scalars = self._step_scalars()
+        if self._launch is None and self.taichi_arch == "cpu":
             # the step's tensors bound once (the actions through a buffer of their own); where Taichi's
             # internals differ from 1.7.4's, the plain call below
             try:
                 self._launch = BoundLaunch(step_kernels.step_envs,
-                                           (*self._fused_before, self._actions, *self._fused_after), scalars,
-                                           self._fused_static, self._FUSED_SCALAR_TYPES)
+                                           (*self._step_before, self._actions, *self._step_after), scalars,
+                                           self._step_static, self._STEP_SCALAR_TYPES)
             except (AttributeError, TypeError, ValueError):
                 self._launch = False
         if self._launch:
             self._actions.copy_(actions)
             self._launch(scalars)
             return
-        step_kernels.step_envs(*self._fused_before, actions, *self._fused_after, *scalars, *self._fused_static)
+        step_kernels.step_envs(*self._step_before, actions, *self._step_after, *scalars, *self._step_static)
 
     def _build_obs(self) -> None:
-        if self.fused:
-            observation.build_observation_static(*self._obs_args, self.cfg.env.stale_steps, *self._obs_static)
-            return
-        observation.build_observation(self.known.view(-1), self.last_seen.view(-1), self.step_count,
-                                      self.agent_pos, self.history, self.obs.view(-1), self.all_envs,
-                                      self.cfg.env.stale_steps, self.map_size, self.map_size, True)
+        observation.build_observation_static(*self._obs_args, self.cfg.env.stale_steps, *self._obs_static)

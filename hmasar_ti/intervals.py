@@ -67,7 +67,7 @@ def bootstrap_mean_interval(values: Sequence[float], groups: Sequence[int] | Non
 
 def metric_intervals(steps: Sequence[int], found: Sequence[int], success: Sequence[bool],
                      groups: Sequence[int] | None = None, seed: int = 0) -> dict:
-    """{"SR_ci": (lo, hi), "ASC_ci": ..., "AFT_ci": ...}: 95 % intervals of SPEC 5's means."""
+    """{"SR_ci": (lo, hi), "ASC_ci": ..., "AFT_ci": ...}: 95 % intervals of the means."""
     success = np.asarray(success, dtype=bool)
     if groups is None:
         sr_ci = wilson_interval(int(success.sum()), int(success.size))
@@ -87,7 +87,7 @@ def differs(a: tuple[float, float], b: tuple[float, float]) -> bool:
 def paired_difference(a: Sequence[float], b: Sequence[float], groups: Sequence[int], resamples: int = 10000,
                       seed: int = 0) -> tuple[float, float, float]:
     """(mean, lo, hi) of a - b over paired episodes (the same episode index, so the same map and draws:
-    SPEC 1), the 95 % interval a cluster bootstrap over `groups` (the map of each pair). Pairing removes
+    docs/rules.md §World), the 95 % interval a cluster bootstrap over `groups` (the map of each pair). Pairing removes
     the maps' difficulty, which both rows share, from the difference's spread."""
     x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if x.shape != y.shape:

@@ -2,7 +2,7 @@
 
 Layer list for `map_size=60` and the defaults of `configs/default.yaml` (`network:`):
 
-    input                       (B, 1, 60, 60)   values of SPEC §2 (0.5, 1.0, [0, 0.3], -4.5/-5.5/-6.5, 5.5)
+    input                       (B, 1, 60, 60)   values of docs/rules.md §Observation (0.5, 1.0, [0, 0.3], -4.5/-5.5/-6.5, 5.5)
     conv 3x3, stride 1, pad 1   (B, 8, 60, 60)   + ReLU   full resolution: a position mark is one cell wide
     conv 2x2, stride 2          (B, 32, 30, 30)  + ReLU
     conv 5x5, stride 5          (B, 32, 6, 6)    + ReLU   non-overlapping 5x5 patches, like Mixer's patch embedding
@@ -28,7 +28,7 @@ token mixing); its "token block" runs after the transpose, an MLP over the C cha
 
 Actor and critic have separate parameters (HAPPO: one actor per agent, one critic). The critic reads
 either each agent's own observation (`algo.critic_input: agent`, one value per agent: the team shares
-one known map, SPEC §1, so each agent's map already holds the whole team's knowledge) or the team state
+one known map, docs/rules.md §World, so each agent's map already holds the whole team's knowledge) or the team state
 (`team`, configs/hct.yaml's default: `team_state`, the agents' maps merged plus a plane of the share of
 the step limit used, one value per environment; `Critic(in_channels=2)`).
 """
@@ -40,7 +40,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-NUM_ACTIONS = 4          # 0 up, 1 down, 2 left, 3 right (SPEC §1)
+NUM_ACTIONS = 4          # 0 up, 1 down, 2 left, 3 right (docs/rules.md §World)
 CONV_KERNELS = (3, 2, 5)  # Fig. 4
 CONV_STRIDES = (1, 2, 5)  # 60 -> 60 -> 30 -> 6
 DOWNSAMPLE = 10           # product of CONV_STRIDES
@@ -282,7 +282,7 @@ def team_state(obs: torch.Tensor, time_frac: torch.Tensor) -> torch.Tensor:
     """The team critic's input (HARL's "EP" state): (B, N, S, S) observations, (B,) time -> (B, 2, S, S).
 
     Channel 0 is the shared timestamp map with every agent's current cell marked 5.5: the agents' maps
-    differ only in the marks (SPEC 2: own marks are negative, teammates' are 5.5), so their elementwise
+    differ only in the marks (docs/rules.md §Observation: own marks are negative, teammates' are 5.5), so their elementwise
     max keeps each map cell's value where no one stands and 5.5 on every agent's cell (N >= 2; with one
     agent its own -4.5 mark stays). Channel 1 is the fraction of the episode's step limit already used,
     constant over the plane, so that the value can know how much of the episode is left."""

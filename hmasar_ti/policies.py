@@ -9,13 +9,13 @@ alone, so results do not depend on the batch size.
 Registered planners (`POLICIES`, `make_policy(name, cfg)`):
 
 * `random`: uniformly random actions (counter-based, kernels/sampling.py).
-* `frontier`: the paper's baseline [28] as SPEC 4 states it: each agent, every step, walks the
+* `frontier`: the paper's baseline [28] as docs/rules.md §Planners states it: each agent, every step, walks the
   shortest path to its nearest frontier cell, without coordination; uniformly random actions once
   no frontier is reachable. Ties between equally near frontier cells go to the first in BFS order
   (neighbours up, down, left, right).
-* `rescue`: the rescue algorithm of SPEC 4 / paper §IV-C as the whole policy (kernels/rescue.py):
+* `rescue`: the rescue algorithm of docs/rules.md §Planners / paper §IV-C as the whole policy (kernels/rescue.py):
   nearest frontier, else the nearest cell of largest tau, re-planned on arrival and when another
-  agent's view makes the goal known or refreshes it (`planner.rescue_replan: others`, the SPEC's
+  agent's view makes the goal known or refreshes it (`planner.rescue_replan: others`, the rules' (docs/rules.md)
   rule; `any` lets the agent's own view trigger it too).
 * `coordinated`: Burgard-style coordinated exploration and re-search (kernels/coordination.py),
   re-planned every step: Burgard's greedy assignment gives each agent in turn (the one with the
@@ -25,7 +25,7 @@ Registered planners (`POLICIES`, `make_policy(name, cfg)`):
   teammate nearer to the goal, plus a hysteresis bonus for the previous goal. Frontiers first;
   once the map is explored the team spreads over the stalest regions. Paths avoid teammates'
   cells. Parameters under `planner.*`.
-* `belief`: search guided by the target belief of SPEC 7 (kernels/belief.py, one launch per step:
+* `belief`: search guided by the target belief of docs/rules.md §Belief (kernels/belief.py, one launch per step:
   diffusion by the targets' random walk, the team's negative observations, the scenario's prior),
   with a greedy coordinated assignment of goals by expected targets found per step of travel
   (kernels/belief_search.py): belief mass in view of the goal, plus at frontier cells the mass of
@@ -33,14 +33,14 @@ Registered planners (`POLICIES`, `make_policy(name, cfg)`):
   goals cover. Re-planned every step, since the belief moves every step. Parameters
   `planner.belief_*`.
 
-`Hybrid(policy, cfg)` is the hybrid decision mechanism of SPEC 4 around any policy: an agent whose
+`Hybrid(policy, cfg)` is the hybrid decision mechanism of docs/rules.md §Planners around any policy: an agent whose
 cell occurs `hybrid.repeat_count` times in its last `hybrid.window` positions hands over to the
 rescue algorithm until it reaches the rescue goal. `make_policy(..., hybrid=None)` wraps learned
 policies by default and planners only on request.
 
-Learned policies are loaded by the trainer: `register_learned_loader(fn)` installs
-`fn(name, checkpoint_path, cfg) -> Policy` (typically a `LearnedPolicy` around the actors), and
-`load_learned` calls it after checking that the checkpoint exists.
+Learned policies: `load_learned(name, path, cfg)` is a `LearnedPolicy` around the actors that
+`hmasar_ti.checkpoint.load_trained_actors` reads from a checkpoint; `make_policy(name, cfg, path)`
+goes through it for every name that is not a planner.
 """
 from __future__ import annotations
 
@@ -51,7 +51,9 @@ import torch
 
 from .kernels import belief, belief_search, coordination, paths, rescue, sampling
 
-from .config import Config
+from .checkpoint import load_trained_actors
+from .config import Config, lookup
+from .network import NUM_ACTIONS, Actor
 
 
 class PolicyError(ValueError):
@@ -153,7 +155,7 @@ def _replan_any(cfg: Config) -> int:
 
 @register_policy("rescue")
 class RescuePolicy(Policy):
-    """The rescue algorithm of SPEC 4 as the whole policy (kernels/rescue.py)."""
+    """The rescue algorithm of docs/rules.md §Planners as the whole policy (kernels/rescue.py)."""
 
     def reset(self, env) -> None:
         super().reset(env)
@@ -204,7 +206,7 @@ class CoordinatedPolicy(Policy):
 
 
 class TargetBelief:
-    """The target belief of SPEC 7 for one environment batch (kernels/belief.py): `update(env, active)`
+    """The target belief of docs/rules.md §Belief for one environment batch (kernels/belief.py): `update(env, active)`
     once per step after env.step; `belief` (E, H, W) float32 is the expected number of missing targets
     per cell. Used by the `belief` planner and by `--render-belief`."""
 
@@ -260,7 +262,7 @@ class BeliefPolicy(Policy):
 
 
 class Hybrid(Policy):
-    """The hybrid decision mechanism (SPEC 4) around any policy: stuck agents hand over to the rescue
+    """The hybrid decision mechanism (docs/rules.md §Planners) around any policy: stuck agents hand over to the rescue
     algorithm until they reach its goal. `mode` (E, N): 1 where the rescue algorithm acts."""
 
     def __init__(self, base, cfg: Config):
@@ -320,8 +322,8 @@ class LearnedPolicy(Policy):
     Actions are drawn by roulette-wheel selection from softmax(logits) with the counter-based hash
     of kernels/sampling.py (stream STREAM_POLICY_SAMPLE), so the draw of an agent depends only on
     (seed, episode, step, agent) and its probabilities. `temperature` T draws from softmax(logits / T)
-    instead (T = 1: the trained distribution; T = 0, or `greedy`: the arg-max). This is the class a
-    learned-policy loader is expected to return."""
+    instead (T = 1: the trained distribution; T = 0, or `greedy`: the arg-max). `load_learned` builds
+    one around a checkpoint's actors."""
 
     learned = True
 
@@ -358,37 +360,36 @@ class LearnedPolicy(Policy):
 
 
 # ---------------------------------------------------------------- learned policies
-_LEARNED_LOADER: dict = {"fn": None}
+def logits_function(actors: list[Actor], shared: bool) -> Callable[[torch.Tensor], torch.Tensor]:
+    """obs (E, N, S, S) -> logits (E, N, 4) of the actor(s); moves them to the observation's device."""
+    placed = {"device": None}
+
+    def logits(obs: torch.Tensor) -> torch.Tensor:
+        E, N = obs.shape[:2]
+        with torch.no_grad():
+            if placed["device"] != obs.device:   # once, not every step
+                for a in actors:
+                    a.to(obs.device)
+                placed["device"] = obs.device
+            if shared:
+                return actors[0](obs.flatten(0, 1)).view(E, N, NUM_ACTIONS)       # (E, N, 4)
+            return torch.stack([actors[i](obs[:, i]) for i in range(N)], 1)       # (E, N, 4)
+    return logits
 
 
-def register_learned_loader(fn: Callable[[str, str, Config], Policy]) -> None:
-    """Install the trainer's checkpoint loader: fn(name, checkpoint_path, cfg) -> Policy."""
-    _LEARNED_LOADER["fn"] = fn
+def load_learned(name: str, path: str | Path | None, cfg: Config, greedy: bool = False) -> LearnedPolicy:
+    """The evaluation policy of checkpoint `path` (a train or model checkpoint, or a run folder) for `cfg`.
 
-
-def load_learned(name: str, path: str | Path, cfg: Config) -> Policy:
-    """Load the learned policy `name` from a checkpoint through the registered loader."""
-    path = Path(path)
-    if not path.exists():
-        raise PolicyError(f"checkpoint {str(path)!r} for policy {name!r} does not exist")
-    loader = _LEARNED_LOADER["fn"]
-    if loader is None:
-        try:  # the trainer's checkpoint module registers its loader when it is imported
-            import hmasar_ti.checkpoint  # noqa: F401
-        except ImportError:
-            pass
-        loader = _LEARNED_LOADER["fn"]
-    if loader is None:
-        raise PolicyError(f"policy {name!r} needs a learned-policy loader, and no trainer is installed "
-                          f"(hmasar_ti.policies.register_learned_loader was never called); "
-                          f"cannot load checkpoint {str(path)!r}")
-    policy = loader(name, str(path), cfg)
-    if not (callable(getattr(policy, "reset", None)) and callable(getattr(policy, "act", None))):
-        raise PolicyError(f"the learned-policy loader returned {type(policy).__name__} for {name!r}, "
-                          f"which has no reset(env) / act(env)")
-    policy.learned = True
-    if getattr(policy, "source", None) is None:
-        policy.source = str(path)
+    A `LearnedPolicy` (reset(env), act(env) -> (E, N) actions drawn by roulette-wheel selection with
+    the counter-based sampler of kernels/sampling.py, so results do not depend on the batch size), at
+    cfg.eval.temperature (`greedy`: the arg-max), with the checkpoint's meta as `.meta`. `path` None
+    takes the shipped model `models/<name>_<scenario>/model.pt`. Raises CheckpointError when the
+    checkpoint was trained by another algorithm, or for another agent count or map size than `cfg`
+    asks for."""
+    trained = load_trained_actors(name, path, cfg)
+    policy = LearnedPolicy(cfg, logits_function(trained.actors, trained.shared), trained.num_agents, name=name,
+                           source=trained.path, greedy=greedy, temperature=float(lookup(cfg, "eval.temperature")))
+    policy.meta = trained.meta
     return policy
 
 
@@ -402,7 +403,10 @@ def make_policy(name: str, cfg: Config, checkpoint: str | Path | None = None, hy
             raise PolicyError(f"policy {name!r} is a planner and takes no checkpoint (got {str(checkpoint)!r})")
         policy = POLICIES[name](cfg)
     elif checkpoint is not None:
-        policy = load_learned(name, checkpoint, cfg)
+        path = Path(checkpoint)
+        if not path.exists():
+            raise PolicyError(f"checkpoint {str(path)!r} for policy {name!r} does not exist")
+        policy = load_learned(name, path, cfg)
     else:
         raise PolicyError(f"unknown policy {name!r}; planners: {', '.join(sorted(POLICIES))}; a learned policy "
                           f"(e.g. hct) needs --checkpoint PATH")

@@ -88,7 +88,7 @@ def tune_host_allocator() -> bool:
 
     A minibatch's full-resolution activations (B x 8 x 60 x 60) are allocated and freed several times
     per gradient step; above glibc's mmap threshold each allocation is a fresh mmap whose first touch
-    page-faults, which measured as most of the ReLU time (benchmarks/RESULTS.md). Raising the mmap
+    page-faults, which measured as most of the ReLU time. Raising the mmap
     threshold to its maximum (32 MiB) and the trim threshold out of reach makes them reuse the heap.
     Process-wide; a no-op (False) off glibc."""
     if _ALLOCATOR["tuned"]:

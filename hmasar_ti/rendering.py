@@ -10,7 +10,7 @@ What a frame shows (one square per cell, cropped to the map's free area plus a o
   before (a target moves at most one cell in the step it is found);
 * a header with the policy, scenario, episode, step and targets found;
 * with the belief layer (`render_episodes(..., belief=True)`, `evaluate.py --render-belief`): the
-  target belief of SPEC 7 (kernels/belief.py, the one the `belief` planner plans on; any policy's
+  target belief of docs/rules.md §Belief (kernels/belief.py, the one the `belief` planner plans on; any policy's
   episode can be shown with it, since the belief depends only on what the team observed) as a
   violet heat map over the known free and unknown cells, shaded by the cell's share of the frame's
   largest value (square root, so that a thin spread of mass stays visible).
@@ -42,16 +42,6 @@ UNKNOWN_WALL = (75, 75, 75)
 KNOWN_WALL = (15, 15, 15)
 HEAT = np.array((110, 20, 170), np.float32)
 TAU_MAX = 0.3
-
-
-class _ReplayEnv(SearchEnv):
-    """A SearchEnv that, after its first reset, leaves finished episodes as they ended."""
-
-    hold = False
-
-    def _start(self, mask):
-        if not self.hold:
-            super()._start(mask)
 
 
 def _frame_state(env: SearchEnv, e: int, belief=None) -> dict:
@@ -167,17 +157,17 @@ def render_episodes(run_cfg, maps, result, count: int, out_dir: Path, gif_px: in
                     frame_ms: int = 80, belief: bool = False) -> list[Path]:
     """Replay the first `count` episodes of an evaluation run (`result.actions`) and write
     `<policy>_<scenario>_<N>a_ep<i>.gif` and `.png` for each into out_dir; returns the paths.
-    belief: draw the target-belief layer (SPEC 7) as a heat map."""
+    belief: draw the target-belief layer (docs/rules.md §Belief) as a heat map."""
     count = min(int(count), result.episodes)
     if count <= 0 or result.actions is None:
         return []
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ev = run_cfg.eval
-    env = _ReplayEnv(run_cfg, maps, count, seed=ev.seed, device=run_cfg.device, keep_final_obs=False,
-                     history_len=int(run_cfg.hybrid.window))
+    # finished episodes are held as they ended: their last frame is the episode's last state
+    env = SearchEnv(run_cfg, maps, count, seed=ev.seed, device=run_cfg.device, keep_final_obs=False,
+                    history_len=int(run_cfg.hybrid.window), hold_finished=True)
     env.reset()
-    env.hold = True
     tracker = None
     if belief:
         from .policies import TargetBelief

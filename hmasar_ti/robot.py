@@ -17,6 +17,19 @@ Profiles
                                    max_linear_velocity_mps (a TurtleBot3's max v *is* its wheels'
                                    top rim speed)
 
+Optional keys for the physics check (`hmasar_ti.physics`, `evaluate.py --physics mujoco`; a profile
+without them works everywhere else, and the physics check names the missing ones):
+
+    mass_kg                        total mass of the base (kg)
+    chassis_length_m               collision box along the heading (m)
+    chassis_width_m                collision box across the heading (m)
+    chassis_height_m               collision box height (m)
+    chassis_offset_m               centre of the collision box behind the wheel axle (m; negative:
+                                   ahead of it)
+    caster_offset_m                contact point of the (frictionless) caster behind the axle (m)
+    wheel_width_m                  width of a wheel (m)
+    wheel_torque_max_nm            stall torque of a wheel motor (N m)
+
 The run settings come from the config's `robot:` section (defaults in configs/default.yaml):
 `cell_size_m`, `step_period_s`, `control_dt_s`; `load_robot(name, overrides)` takes any of the keys
 above as overrides. A missing or non-positive limit, an unknown key or a non-number is a
@@ -46,17 +59,17 @@ Minimal step durations at 0.25 m cells (both robots: 2.5 m/s^2, 3.2 rad/s^2):
     Waffle Pi  straight 1.0655 s; 90 deg turn 1.4332 s; 180 deg turn 2.3001 s (both trapezoidal at
                1.8118 rad/s); slowest step 3.3656 s
 
-Tracking
---------
+Tracking (robot_tracker.py)
+---------------------------
 `RobotTracker` keeps per-(env, agent) headings and accumulators on the simulator's device and
-folds one env step into them with one kernel launch (`update(prev_pos, new_pos, done)`);
-`summary()` gives the per-policy numbers: share of feasible steps, mission time (sum over env
-steps of the slowest agent's minimal step duration: the team waits for its slowest robot) against
-the time at the fixed step period, turns, and the largest end-pose errors of the Euler replay.
+folds one env step into them with one kernel launch (`update(prev_pos, new_pos, done, episode)`);
+`summarize_episodes` (through `RobotTracker.episode_summary`) gives the per-policy numbers over
+finished episodes: share of feasible steps, mission time (sum over env steps of the slowest
+agent's minimal step duration: the team waits for its slowest robot) against the time at the fixed
+step period, turns, and the largest end-pose errors of the Euler replay.
 
-`trajectory_rows(positions, map_size, profile)` is the plain-Python export of one agent's timed
-trajectory (t, x, y, theta, v, omega) at the control period, in the ROS map frame (origin at the
-grid's lower-left corner; cell (row, col) has centre ((col + .5) c, (H - 1 - row + .5) c)).
+The heading codes, the `limits` layout (L_*) and the accumulator channels (A_*, T_*) are those of
+`kernels.unicycle`. The timed trajectories of the CSV export are `export.trajectory_rows`.
 """
 from __future__ import annotations
 
@@ -67,19 +80,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
 import torch
 import yaml
 
 from .config import CONFIG_DIR, DEFAULT_CONFIG, ConfigError
+from .kernels.unicycle import (HEADING_NAMES, L_ACC, L_ALPHA, L_CELL, L_DT, L_HALF, L_PERIOD, L_REPLAY, L_V,
+                               L_V_CLAMP, L_W, L_W_CLAMP, L_WHEEL_CLAMP, MAX_REPLAY_TICKS, NUM_LIMITS)
 
 ROBOTS_DIR = CONFIG_DIR / "robots"
-
-# heading codes and limits layout of kernels.unicycle (kept here too so that importing this module
-# does not import Taichi; tests check that both agree)
-HEADING_NAMES = {"east": 0, "north": 1, "west": 2, "south": 3}
-NUM_LIMITS = 12
-MAX_REPLAY_TICKS = 4096
 
 PROFILE_KEYS = {
     "max_linear_velocity_mps": "max |v| of the base (m/s)",
@@ -90,14 +98,23 @@ PROFILE_KEYS = {
     "angular_acceleration_radps2": "angular acceleration limit (rad/s^2)",
 }
 OPTIONAL_KEYS = {"wheel_speed_max_mps": "max rim speed of a wheel (m/s)"}
+PHYSICS_KEYS = {
+    "mass_kg": "total mass of the base (kg)",
+    "chassis_length_m": "collision box along the heading (m)",
+    "chassis_width_m": "collision box across the heading (m)",
+    "chassis_height_m": "collision box height (m)",
+    "chassis_offset_m": "centre of the collision box behind the wheel axle (m, any sign)",
+    "caster_offset_m": "caster contact point behind the wheel axle (m)",
+    "wheel_width_m": "width of a wheel (m)",
+    "wheel_torque_max_nm": "stall torque of a wheel motor (N m)",
+}
+SIGNED_KEYS = ("chassis_offset_m",)   # an offset may put the box ahead of the axle
 RUN_KEYS = {
     "cell_size_m": "grid cell size (m)",
     "step_period_s": "seconds per env step",
     "control_dt_s": "control period of the replay (s)",
 }
 TEXT_KEYS = ("name", "description")
-
-TRAJECTORY_COLUMNS = ("t", "x", "y", "theta", "v", "omega")
 
 
 class RobotError(ConfigError):
@@ -118,6 +135,16 @@ class RobotProfile:
     step_period_s: float
     control_dt_s: float
     source: str = ""
+    physics: tuple = ()     # (key, value) pairs of the PHYSICS_KEYS the profile gives
+
+    def physics_value(self, key: str) -> float:
+        """A PHYSICS_KEYS value; a RobotError naming the profile file where it is absent."""
+        values = dict(self.physics)
+        if key not in values:
+            missing = [k for k in PHYSICS_KEYS if k not in values]
+            raise RobotError(f"robot profile {self.source or self.name}: the physics check needs key {key!r} "
+                             f"({PHYSICS_KEYS[key]}); missing: {', '.join(missing)}")
+        return values[key]
 
     # ------------------------------------------------------------ effective limits
     @property
@@ -165,10 +192,15 @@ class RobotProfile:
     # ------------------------------------------------------------ kernel limits
     def limits_vector(self, replay: bool = True) -> list[float]:
         """The `limits` vector of kernels.unicycle (layout L_*)."""
-        return [self.v_limit, self.omega_limit, self.linear_acceleration_mps2, self.angular_acceleration_radps2,
-                self.half_track, self.cell_size_m, self.step_period_s, self.control_dt_s,
-                self.max_linear_velocity_mps, self.max_angular_velocity_radps, self.wheel_speed_max_mps,
-                1.0 if replay else 0.0]
+        vec = [0.0] * NUM_LIMITS
+        vec[L_V], vec[L_W] = self.v_limit, self.omega_limit
+        vec[L_ACC], vec[L_ALPHA] = self.linear_acceleration_mps2, self.angular_acceleration_radps2
+        vec[L_HALF], vec[L_CELL] = self.half_track, self.cell_size_m
+        vec[L_PERIOD], vec[L_DT] = self.step_period_s, self.control_dt_s
+        vec[L_V_CLAMP], vec[L_W_CLAMP] = self.max_linear_velocity_mps, self.max_angular_velocity_radps
+        vec[L_WHEEL_CLAMP] = self.wheel_speed_max_mps
+        vec[L_REPLAY] = 1.0 if replay else 0.0
+        return vec
 
     def limits_tensor(self, device: str | torch.device = "cpu", replay: bool = True) -> torch.Tensor:
         return torch.tensor(self.limits_vector(replay), dtype=torch.float32, device=device)
@@ -204,10 +236,11 @@ def _resolve(name_or_path: str | os.PathLike) -> Path:
 
 def _number(where: str, key: str, value: Any, positive: bool = True) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise RobotError(f"{where}: key {key!r} has value {value!r}; expected a finite number > 0")
+        raise RobotError(f"{where}: key {key!r} has value {value!r}; expected a finite number"
+                         f"{' > 0' if positive else ''}")
     if positive and value <= 0:
         raise RobotError(f"{where}: key {key!r} has value {value!r}; expected a number > 0 "
-                         f"({({**PROFILE_KEYS, **OPTIONAL_KEYS, **RUN_KEYS}).get(key, key)})")
+                         f"({({**PROFILE_KEYS, **OPTIONAL_KEYS, **PHYSICS_KEYS, **RUN_KEYS}).get(key, key)})")
     return float(value)
 
 
@@ -237,13 +270,14 @@ def load_robot(name_or_path: str | os.PathLike = "turtlebot3_burger",
         raise RobotError(f"{where} is not valid YAML: {exc}") from exc
     if not isinstance(data, dict):
         raise RobotError(f"{where} must hold a mapping of keys, got {type(data).__name__}")
-    _check_keys(where, data, set(PROFILE_KEYS) | set(OPTIONAL_KEYS) | set(TEXT_KEYS))
+    _check_keys(where, data, set(PROFILE_KEYS) | set(OPTIONAL_KEYS) | set(PHYSICS_KEYS) | set(TEXT_KEYS))
     for key in PROFILE_KEYS:
         if key not in data or data[key] is None:
             raise RobotError(f"{where}: missing key {key!r} ({PROFILE_KEYS[key]}); every limit must be given")
     values: dict[str, Any] = {k: _number(where, k, data[k]) for k in PROFILE_KEYS}
     if "wheel_speed_max_mps" in data:
         values["wheel_speed_max_mps"] = _number(where, "wheel_speed_max_mps", data["wheel_speed_max_mps"])
+    physics = tuple((k, _number(where, k, data[k], positive=k not in SIGNED_KEYS)) for k in PHYSICS_KEYS if k in data)
     run = _run_defaults()
     overrides = dict(overrides or {})
     _check_keys(f"robot overrides for {path.stem}", overrides, set(PROFILE_KEYS) | set(OPTIONAL_KEYS) | set(RUN_KEYS))
@@ -256,7 +290,8 @@ def load_robot(name_or_path: str | os.PathLike = "turtlebot3_burger",
                              f"and was not given as an override")
         run[key] = _number(f"robot settings ({DEFAULT_CONFIG})", key, run[key])
     values.setdefault("wheel_speed_max_mps", values["max_linear_velocity_mps"])
-    profile = RobotProfile(name=str(data.get("name") or path.stem), source=str(path), **values, **run)
+    profile = RobotProfile(name=str(data.get("name") or path.stem), source=str(path), **values, **run,
+                           physics=physics)
     ticks = math.ceil(profile.worst_step_s / profile.control_dt_s)
     if ticks > MAX_REPLAY_TICKS:
         raise RobotError(f"robot {profile.name}: control_dt_s={profile.control_dt_s!r} gives {ticks} control periods "
@@ -276,298 +311,13 @@ def heading_code(heading: int | str) -> int:
         if heading not in HEADING_NAMES:
             raise RobotError(f"initial heading {heading!r} is not one of {', '.join(HEADING_NAMES)}")
         return HEADING_NAMES[heading]
-    if heading not in (0, 1, 2, 3):
+    if heading not in HEADING_NAMES.values():
         raise RobotError(f"initial heading {heading!r} is not a code 0..3 (east, north, west, south)")
     return int(heading)
 
 
 # ---------------------------------------------------------------- tracker
-class RobotTracker:
-    """Per-(env, agent) headings and feasibility accumulators, updated by one launch per env step.
-
-    Tensors (on `device`): heading (E, N) int32 quarter-turn codes; out (E, N, NUM_OUT) float32, the
-    last step's per-agent results (channels kernels.unicycle.O_*); acc (E, N, 2 * NUM_ACC) float64,
-    the current episode's per-agent tallies (A_*) then their lifetime totals; team (E, 2 * NUM_TEAM)
-    float64, the same per environment (T_*: steps, steps where every agent fits, team time, slowest
-    step, episodes).
-
-    With `num_episodes` = P > 0 it also keeps per-episode-index results: ep_acc (P, N, NUM_ACC) and
-    ep_team (P, NUM_TEAM) float64 hold, in row i, the tallies of episode i once it has finished
-    (`update(..., done, episode)` with episode = the index of the episode each environment ran;
-    ep_team[i, T_EPISODES] = 1 marks a finished row). Episodes with an index outside 0..P-1 only go
-    into the lifetime totals. `episode_summary()` reads those rows; they do not depend on how the
-    episodes were spread over environments.
-    """
-
-    def __init__(self, profile: RobotProfile, num_envs: int, num_agents: int,
-                 device: str | torch.device = "cpu", initial_heading: int | str = "north", replay: bool = True,
-                 num_episodes: int = 0):
-        from .kernels import unicycle as U  # Taichi must be initialised first (runtime.init_taichi)
-
-        self._U = U
-        self.profile = profile
-        self.device = torch.device(device)
-        self.num_envs, self.num_agents = int(num_envs), int(num_agents)
-        self.initial_heading = heading_code(initial_heading)
-        self.limits = profile.limits_tensor(self.device, replay)
-        E, N = self.num_envs, self.num_agents
-        self.heading = torch.full((E, N), self.initial_heading, dtype=torch.int32, device=self.device)
-        self.out = torch.zeros((E, N, U.NUM_OUT), dtype=torch.float32, device=self.device)
-        self.acc = torch.zeros((E, N, 2 * U.NUM_ACC), dtype=torch.float64, device=self.device)
-        self.team = torch.zeros((E, 2 * U.NUM_TEAM), dtype=torch.float64, device=self.device)
-        self._no_done = torch.zeros(E, dtype=torch.uint8, device=self.device)
-        self.num_episodes = P = max(0, int(num_episodes))
-        self.ep_acc = torch.zeros((max(P, 1), N, U.NUM_ACC), dtype=torch.float64, device=self.device)
-        self.ep_team = torch.zeros((max(P, 1), U.NUM_TEAM), dtype=torch.float64, device=self.device)
-        self._no_episode = torch.full((E,), -1, dtype=torch.int32, device=self.device)
-
-    @classmethod
-    def from_config(cls, cfg: Mapping, num_envs: int, device: str | torch.device = "cpu", **kw) -> "RobotTracker":
-        return cls(robot_from_config(cfg), num_envs, cfg["env"]["num_agents"], device, **kw)
-
-    def reset(self) -> None:
-        self.heading.fill_(self.initial_heading)
-        self.out.zero_()
-        self.acc.zero_()
-        self.team.zero_()
-        self.ep_acc.zero_()
-        self.ep_team.zero_()
-
-    def update(self, prev_pos: torch.Tensor, new_pos: torch.Tensor, done: torch.Tensor | None = None,
-               episode: torch.Tensor | None = None) -> torch.Tensor:
-        """Fold one env step into the accumulators; returns `out` (E, N, NUM_OUT).
-
-        prev_pos, new_pos: (E, N, 2) int32 (row, col) before and after the step's moves (before any
-        auto-reset); done: (E,) bool/uint8, environments whose episode ended with this step (their
-        tallies move into the totals and their headings go back to the initial heading); episode:
-        (E,) int32, the index of the episode each environment ran in this step (the finished one
-        where done), for the per-episode rows (see the class doc; None: none recorded).
-        """
-        E, N = self.num_envs, self.num_agents
-        if tuple(prev_pos.shape) != (E, N, 2) or tuple(new_pos.shape) != (E, N, 2):
-            raise ValueError(f"positions must be (E, N, 2) = ({E}, {N}, 2); got {tuple(prev_pos.shape)} "
-                             f"and {tuple(new_pos.shape)}")
-        if done is None:
-            done_u8 = self._no_done
-        else:
-            if tuple(done.shape) != (E,):
-                raise ValueError(f"done must be ({E},); got {tuple(done.shape)}")
-            done_u8 = done.contiguous().view(torch.uint8) if done.dtype == torch.bool else done.to(torch.uint8)
-        if episode is None or self.num_episodes == 0:
-            ep = self._no_episode
-        else:
-            if tuple(episode.shape) != (E,):
-                raise ValueError(f"episode must be ({E},); got {tuple(episode.shape)}")
-            ep = self._U._i32(episode)
-        self._U.unicycle_track_kernel(self._U._i32(prev_pos), self._U._i32(new_pos), self.heading, done_u8,
-                                      self.limits, self.out, self.acc, self.team, ep, self.ep_acc, self.ep_team,
-                                      self.initial_heading)
-        return self.out
-
-    def episode_summary(self, count: int | None = None) -> dict:
-        """Per-policy numbers over the recorded episodes 0..count-1 (default: all P), as `episode_rows`
-        and `summarize_episodes` give them; raises RobotError when one of them has not finished."""
-        count = self.num_episodes if count is None else int(count)
-        if not 0 < count <= self.num_episodes:
-            raise RobotError(f"episode_summary: count {count} is not in 1..{self.num_episodes} (the recorded episodes)")
-        acc = self.ep_acc[:count].detach().cpu().numpy()
-        team = self.ep_team[:count].detach().cpu().numpy()
-        missing = np.flatnonzero(team[:, self._U.T_EPISODES] == 0)
-        if len(missing):
-            raise RobotError(f"episode_summary: episodes {missing[:5].tolist()} have not finished")
-        return summarize_episodes(acc, team, self.profile)
-
-    def summary(self) -> dict:
-        """Per-policy numbers over completed episodes (or the running ones when none has ended yet)."""
-        U = self._U
-        acc = self.acc.detach().cpu().numpy()
-        team = self.team.detach().cpu().numpy()
-        cur, tot = acc[..., :U.NUM_ACC], acc[..., U.NUM_ACC:]
-        tcur, ttot = team[:, :U.NUM_TEAM], team[:, U.NUM_TEAM:]
-        sums = cur.sum(axis=(0, 1)) + tot.sum(axis=(0, 1))
-        maxes = np.maximum(cur.max(axis=(0, 1)), tot.max(axis=(0, 1))) if acc.size else np.zeros(U.NUM_ACC)
-        tsum = tcur.sum(axis=0) + ttot.sum(axis=0)
-
-        def share(num: float, den: float) -> float | None:
-            return float(num / den) if den > 0 else None
-
-        episodes = float(ttot[:, U.T_EPISODES].sum())
-        partial = episodes == 0
-        if partial:
-            count = float((tcur[:, U.T_STEPS] > 0).sum())
-            ep_team, ep_agent = tcur.sum(axis=0), cur.sum(axis=(0, 1))
-        else:
-            count = episodes
-            ep_team, ep_agent = ttot.sum(axis=0), tot.sum(axis=(0, 1))
-        per_ep = (lambda x: float(x / count)) if count > 0 else (lambda x: None)
-        steps_per_ep = per_ep(ep_team[U.T_STEPS])
-        p = self.profile
-        return {
-            "robot": p.name,
-            "step_period_s": p.step_period_s,
-            "agent_steps": int(sums[U.A_STEPS]),
-            "feasible_share": share(sums[U.A_FEASIBLE], sums[U.A_STEPS]),
-            "feasible_share_moves": share(sums[U.A_FEASIBLE_MOVES], sums[U.A_MOVES]),
-            "team_feasible_share": share(tsum[U.T_FEASIBLE], tsum[U.T_STEPS]),
-            "episodes": int(episodes),
-            "partial": partial,
-            "steps_per_episode": steps_per_ep,
-            "mission_time_s": per_ep(ep_team[U.T_TIME]),
-            "mission_time_fixed_s": None if steps_per_ep is None else steps_per_ep * p.step_period_s,
-            "agent_busy_time_s": None if count == 0 else float(ep_agent[U.A_DURATION] / (count * self.num_agents)),
-            "turns_per_episode": per_ep(ep_agent[U.A_TURNS]),
-            "u_turns_per_episode": per_ep(ep_agent[U.A_UTURNS]),
-            "turns": int(sums[U.A_TURNS]),
-            "slowest_step_s": float(max(tcur[:, U.T_MAX_STEP].max(initial=0.0), ttot[:, U.T_MAX_STEP].max(initial=0.0))),
-            "max_wheel_mps": float(maxes[U.A_MAX_WHEEL]),
-            "max_wheel_rpm": float(maxes[U.A_MAX_WHEEL] / p.wheel_radius_m * 60.0 / (2.0 * math.pi)),
-            "max_pos_err_m": float(maxes[U.A_MAX_POS_ERR]),
-            "max_heading_err_rad": float(maxes[U.A_MAX_HEAD_ERR]),
-            "jumps": int(sums[U.A_JUMPS]),
-        }
 
 
-# per-episode layouts of kernels.unicycle (A_* agent channels, T_* team channels), for summarize_episodes
-_A = dict(steps=0, feasible=1, moves=2, feasible_moves=3, duration=4, turns=5, uturns=6, jumps=7, pos_err=8,
-          head_err=9, wheel=10)
-_T = dict(steps=0, feasible=1, time=2, max_step=3, episodes=4)
-
-
-def summarize_episodes(ep_acc: np.ndarray, ep_team: np.ndarray, profile: RobotProfile) -> dict:
-    """Per-policy robot numbers from per-episode rows: ep_acc (P, N, NUM_ACC), ep_team (P, NUM_TEAM).
-
-    Keys: feasible_share (feasible agent steps / agent steps, stays included: a stay always fits),
-    feasible_share_moves (the same over one-cell moves), team_feasible_share (env steps in which every
-    agent's step fits), mission_time_s (mean over episodes of the sum over env steps of the slowest
-    agent's minimal step duration: the team waits for its slowest robot), mission_time_period_s (mean
-    steps * step period), turns (mean turns per episode, all agents; a 180 degree turn counts once),
-    u_turns, moves (mean one-cell moves per episode, all agents), max_pose_error_m and
-    max_heading_error_rad (largest end-pose errors of the Euler replay), max_wheel_mps, slowest_step_s,
-    and the per-episode lists episode_mission_time_s and episode_turns.
-    """
-    acc = np.asarray(ep_acc, dtype=np.float64)
-    team = np.asarray(ep_team, dtype=np.float64)
-    count = len(team)
-    p = profile
-    if count == 0:
-        raise RobotError("summarize_episodes: no episode")
-    agent_sum = acc.sum(axis=1)                       # (P, NUM_ACC) over agents
-    steps = float(agent_sum[:, _A["steps"]].sum())
-    moves = float(agent_sum[:, _A["moves"]].sum())
-    team_steps = float(team[:, _T["steps"]].sum())
-
-    def share(num: float, den: float) -> float | None:
-        return float(num / den) if den > 0 else None
-
-    return {
-        "robot": p.name,
-        "step_period_s": p.step_period_s,
-        "cell_size_m": p.cell_size_m,
-        "episodes": count,
-        "agent_steps": int(steps),
-        "feasible_share": share(float(agent_sum[:, _A["feasible"]].sum()), steps),
-        "feasible_share_moves": share(float(agent_sum[:, _A["feasible_moves"]].sum()), moves),
-        "team_feasible_share": share(float(team[:, _T["feasible"]].sum()), team_steps),
-        "mission_time_s": float(team[:, _T["time"]].mean()),
-        "mission_time_period_s": float(team[:, _T["steps"]].mean() * p.step_period_s),
-        "turns": float(agent_sum[:, _A["turns"]].mean()),
-        "u_turns": float(agent_sum[:, _A["uturns"]].mean()),
-        "moves": float(agent_sum[:, _A["moves"]].mean()),
-        "max_pose_error_m": float(acc[..., _A["pos_err"]].max()),
-        "max_heading_error_rad": float(acc[..., _A["head_err"]].max()),
-        "max_wheel_mps": float(acc[..., _A["wheel"]].max()),
-        "slowest_step_s": float(team[:, _T["max_step"]].max()),
-        "jumps": int(agent_sum[:, _A["jumps"]].sum()),
-        "episode_mission_time_s": [round(float(x), 6) for x in team[:, _T["time"]]],
-        "episode_turns": [int(x) for x in agent_sum[:, _A["turns"]]],
-    }
-
-
-# ---------------------------------------------------------------- export
-def cell_centre(row: int, col: int, map_size: int, cell_size_m: float) -> tuple[float, float]:
-    """Centre of cell (row, col) in the map frame (origin at the grid's lower-left corner, y up)."""
-    return (col + 0.5) * cell_size_m, (map_size - 1 - row + 0.5) * cell_size_m
-
-
-def _profile_velocity(s: float, t: float, peak: float, accel: float) -> float:
-    if s < 0.0 or s >= t:
-        return 0.0
-    ramp = peak / accel
-    if s < ramp:
-        return min(accel * s, peak)
-    if s < t - ramp:
-        return peak
-    return min(accel * (t - s), peak)
-
-
-def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_heading: int | str = "north",
-                    timing: str = "period") -> np.ndarray:
-    """Timed trajectory of one agent for CSV export: an (M, 6) float64 array of TRAJECTORY_COLUMNS.
-
-    positions: (T, 2) integer (row, col) cells, one per env step. Each step is replayed as in the
-    kernel (rotate, then one cell; commands at the middle of each control period, clamped, Euler
-    integrated from the step's start cell centre and heading). Row j is the pose at t = j * dt and the
-    command held over [t, t + dt). timing='period': every step takes max(its periods, step_period /
-    dt rounded) periods (the robot idles until the next tick); 'minimal': steps back to back, stays
-    take no time. The last row is the final pose with zero command.
-    """
-    if timing not in ("period", "minimal"):
-        raise RobotError(f"trajectory timing {timing!r} is not one of period, minimal")
-    pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
-    p = profile
-    dt, cell, half = p.control_dt_s, p.cell_size_m, p.half_track
-    period_ticks = max(1, round(p.step_period_s / dt))
-    heading = heading_code(initial_heading)
-    rows: list[tuple[float, float, float, float, float, float]] = []
-    tick = 0
-    x, y = cell_centre(int(pos[0, 0]), int(pos[0, 1]), map_size, cell)
-    theta = heading * math.pi / 2
-    for k in range(len(pos) - 1):
-        (r0, c0), (r1, c1) = pos[k], pos[k + 1]
-        dr, dc = int(r1 - r0), int(c1 - c0)
-        x, y = cell_centre(int(r0), int(c0), map_size, cell)
-        theta = heading * math.pi / 2
-        t_r = t_l = pk_w = pk_v = 0.0
-        sgn = 1.0
-        n = 0
-        if abs(dr) + abs(dc) == 1:
-            h1 = {(-1, 0): 1, (1, 0): 3, (0, -1): 2, (0, 1): 0}[(dr, dc)]
-            dq = (h1 - heading) % 4
-            quarter = {0: 0, 1: 1, 2: 2, 3: 1}[dq]
-            sgn = -1.0 if dq == 3 else 1.0
-            t_r, pk_w = p.segment(quarter * math.pi / 2, p.omega_limit, p.angular_acceleration_radps2)
-            t_l, pk_v = p.segment(cell, p.v_limit, p.linear_acceleration_mps2)
-            duration = t_r + t_l
-            n = math.ceil(duration / dt)
-            if n > MAX_REPLAY_TICKS:
-                n = MAX_REPLAY_TICKS
-            heading = h1
-        elif dr != 0 or dc != 0:
-            raise RobotError(f"trajectory step {k}: cells {tuple(pos[k])} -> {tuple(pos[k + 1])} are not one grid step")
-        dt_eff = dt if n == 0 or n * dt >= t_r + t_l else (t_r + t_l) / n
-        total = max(n, period_ticks) if timing == "period" else n
-        for j in range(total):
-            v = w = 0.0
-            if j < n:
-                tm = (j + 0.5) * dt_eff
-                if tm < t_r:
-                    w = sgn * _profile_velocity(tm, t_r, pk_w, p.angular_acceleration_radps2)
-                else:
-                    v = _profile_velocity(tm - t_r, t_l, pk_v, p.linear_acceleration_mps2)
-                v = min(max(v, -p.max_linear_velocity_mps), p.max_linear_velocity_mps)
-                w = min(max(w, -p.max_angular_velocity_radps), p.max_angular_velocity_radps)
-                wr = min(max(v + w * half, -p.wheel_speed_max_mps), p.wheel_speed_max_mps)
-                wl = min(max(v - w * half, -p.wheel_speed_max_mps), p.wheel_speed_max_mps)
-                v, w = 0.5 * (wr + wl), (wr - wl) / (2.0 * half)
-            step_dt = dt_eff if j < n else dt
-            rows.append((tick * dt, x, y, math.atan2(math.sin(theta), math.cos(theta)), v, w))
-            x += v * math.cos(theta) * step_dt
-            y += v * math.sin(theta) * step_dt
-            theta += w * step_dt
-            tick += 1
-    rows.append((tick * dt, x, y, math.atan2(math.sin(theta), math.cos(theta)), 0.0, 0.0))
-    return np.asarray(rows, dtype=np.float64)
-
-
-__all__ = ["RobotError", "RobotProfile", "RobotTracker", "load_robot", "robot_from_config", "available_robots",
-           "summarize_episodes", "trajectory_rows", "cell_centre", "heading_code", "TRAJECTORY_COLUMNS", "ROBOTS_DIR"]
+__all__ = ["RobotError", "RobotProfile", "PHYSICS_KEYS", "load_robot", "robot_from_config", "available_robots", "heading_code",
+           "ROBOTS_DIR"]

@@ -1,25 +1,41 @@
-"""One Taichi runtime per process, on the same device as torch.
+"""One Taichi runtime per process, on the device asked for.
 
-Taichi is initialised once with the arch that matches the torch device; asking
-for CUDA without a GPU is an error, never a silent fall-back to the CPU, and
-asking later for another arch than the one running is an error too.
+`cpu` and `cuda` run Taichi on the arch of the torch device; `vulkan` (and `metal` on macOS) run
+Taichi on that GPU API with the torch tensors on the CPU: torch has no device of that name, so
+Taichi copies every tensor argument to the device and back at each launch. Asking for a device
+that is not there is an error, never a silent fall-back to the CPU, and asking later for another
+arch than the one running is an error too: Taichi runs on one arch per process.
 """
 from __future__ import annotations
 
 import os
+import sys
+
 import torch
 
 from .config import REPO_ROOT
 
-_STATE: dict = {"arch": None}
+_STATE: dict = {"arch": None, "fast_math": True}
+
+# Taichi archs reached through a graphics API: the torch tensors stay on the CPU
+GRAPHICS_ARCHS = ("vulkan", "metal")
 
 
 class DeviceError(RuntimeError):
     """The requested device is not available or conflicts with the running one."""
 
 
+def taichi_arch_name(device: str | torch.device) -> str:
+    """The Taichi arch that `device` runs on: cpu, cuda, vulkan or metal (`auto` is cuda or cpu)."""
+    name = str(device)
+    if name in GRAPHICS_ARCHS:
+        return name
+    return "cuda" if resolve_device(name).type == "cuda" else "cpu"
+
+
 def resolve_device(device: str | torch.device) -> torch.device:
-    """Map `auto|cpu|cuda` (or a torch device) to a torch device, checking that it exists."""
+    """Map `auto|cpu|cuda|vulkan|metal` (or a torch device) to the torch device its tensors live on,
+    checking that it exists; vulkan and metal keep them on the CPU, and `auto` never picks them."""
     name = str(device)
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
@@ -30,31 +46,51 @@ def resolve_device(device: str | torch.device) -> torch.device:
         dev = torch.device(name)
         # tensors report cuda:0, and torch.device("cuda") != torch.device("cuda:0"): pin the index
         return dev if dev.index is not None else torch.device("cuda", torch.cuda.current_device())
-    if name == "cpu":
+    if name == "metal" and sys.platform != "darwin":
+        raise DeviceError(f"device 'metal' exists on macOS only, this is {sys.platform}; use device=vulkan or cpu")
+    if name in ("cpu", *GRAPHICS_ARCHS):
         return torch.device("cpu")
-    raise DeviceError(f"device {name!r} is not one of auto, cpu, cuda")
+    raise DeviceError(f"device {name!r} is not one of auto, cpu, cuda, vulkan" + (", metal" if sys.platform == "darwin" else ""))
 
 
-def init_taichi(device: str | torch.device = "auto", kernel_profiler: bool = False) -> torch.device:
+def running_arch() -> str | None:
+    """The Taichi arch this process runs (cpu, cuda, vulkan, metal), None before init_taichi."""
+    return _STATE["arch"]
+
+
+def init_taichi(device: str | torch.device = "auto", kernel_profiler: bool = False,
+                fast_math: bool = True) -> torch.device:
     """Initialise Taichi for `device` (once) and return the torch device to put tensors on.
-    `kernel_profiler` (benchmarks) records the time of every offloaded task; it counts only at the first call."""
+    `kernel_profiler` (benchmarks) records the time of every offloaded task; it counts only at the first call.
+    `fast_math` (config key `fast_math`) lets the compiler reorder float arithmetic: on the CPU it
+    reassociates the view reward's sums, whose last bit then differs from a GPU backend's; without
+    it every backend gives the same floats. A process keeps the setting it started with."""
     import taichi as ti
 
     tdev = resolve_device(device)
-    arch_name = "cuda" if tdev.type == "cuda" else "cpu"
+    arch_name = taichi_arch_name(device)
     if _STATE["arch"] is not None:
         if _STATE["arch"] != arch_name:
             raise DeviceError(f"Taichi already runs on {_STATE['arch']} in this process; "
                               f"cannot switch to {arch_name} (device {device!r})")
+        if _STATE["fast_math"] != bool(fast_math):
+            raise DeviceError(f"Taichi already runs with fast_math={_STATE['fast_math']} in this process; "
+                              f"cannot switch to fast_math={bool(fast_math)}")
         return tdev
     cache = os.environ.get("TI_OFFLINE_CACHE_FILE_PATH", str(REPO_ROOT / ".ti_cache"))
-    arch = ti.cuda if arch_name == "cuda" else ti.cpu
+    arch = getattr(ti, arch_name)
     ti.init(arch=arch, offline_cache=True, offline_cache_file_path=cache,
-            default_ip=ti.i32, default_fp=ti.f32, log_level=ti.WARN, kernel_profiler=kernel_profiler)
+            default_ip=ti.i32, default_fp=ti.f32, log_level=ti.WARN, kernel_profiler=kernel_profiler,
+            fast_math=bool(fast_math))
     got = ti.lang.impl.current_cfg().arch
     if got != arch:
-        raise DeviceError(f"Taichi was asked for {arch_name} but started on {got}; refusing to fall back silently")
+        raise DeviceError(f"Taichi was asked for {arch_name} but started on {got} (no usable {arch_name} device?); "
+                          "refusing to fall back silently")
     _STATE["arch"] = arch_name
+    _STATE["fast_math"] = bool(fast_math)
+    if arch_name in GRAPHICS_ARCHS:
+        print(f"hmasar_ti: Taichi kernels run on {arch_name}; torch tensors stay on the CPU and are copied to the "
+              "device and back at every kernel launch", file=sys.stderr)
     return tdev
 
 

@@ -10,7 +10,8 @@
 
 Per step nothing crosses between host and device: episode statistics accumulate in device
 tensors and are read once per iteration. A run folder `runs/<train.name>/` holds config.yaml (the
-merged config), metrics.csv, curves.png, last.pt (full state, for --resume) and best.pt.
+merged config), metrics.csv, curves.png (hmasar_ti/run_folder.py), last.pt (full state, for --resume)
+and best.pt (hmasar_ti/checkpoint.py).
 
 Under torchrun (`world`, hmasar_ti/distributed.py) every rank runs this loop on its own environments;
 gradients are averaged at every optimiser step, the curriculum decides on rank 0, and only rank 0
@@ -18,13 +19,11 @@ writes the run folder. `train.tensorboard` also writes every metrics row to runs
 
 Reproducibility: network initialisation comes from torch.manual_seed(train.seed), every random
 draw of the trainer and algorithm from one torch.Generator seeded with train.seed, and the env's
-from its counter-based streams (SPEC 1). A checkpoint holds the env's state tensors, the
+from its counter-based streams (docs/rules.md §World). A checkpoint holds the env's state tensors, the
 generator's state, the optimisers and the curriculum, so resuming continues the same sequence.
 """
 from __future__ import annotations
 
-import csv
-import io
 import os
 import sys
 import time
@@ -34,12 +33,14 @@ import torch
 
 from .algorithms import get_algorithm  # importing it registers hct, happo, happo_nc, mappo, masac
 from .algorithms.rollout import Rollout
-from .checkpoint import CheckpointError, export_model, load_checkpoint, save_checkpoint
-from .config import REPO_ROOT, Config, load_config, lookup, resolve_path, save_config
+from .checkpoint import (CheckpointError, check_resumable, export_model, load_checkpoint, save_checkpoint,
+                         warm_start_state)
+from .config import REPO_ROOT, Config, load_config, resolve_path
 from .curriculum import Curriculum
 from .env import SearchEnv
-from .maps import load_maps
+from .maps import resolve_training_maps
 from .precision import describe_precision, device_name, tune_host_allocator
+from .run_folder import RunFolder
 
 # env tensors that are fixed by the map set and config (not saved in a checkpoint)
 _ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs"}
@@ -54,22 +55,6 @@ METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo",
                  "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",
                  "collisions", "rollout_s", "update_s", "policy_loss", "value_loss", "entropy", "approx_kl",
                  "clip_fraction", "q_loss", "alpha", "window_R", "counted"]
-
-
-def _maps_for(cfg: Config):
-    """maps.source (relative paths tried from the working directory, then the project root), or
-    train.fallback_maps with a notice when it names a file that is absent."""
-    src = cfg.maps.source
-    if not src.startswith("generated:"):
-        path = src.split(":")[0]
-        found = resolve_path(path)
-        if found.exists():
-            src = str(found) + src[len(path):]
-        elif cfg.train.fallback_maps:
-            print(f"notice: maps.source {src!r} is absent; training on train.fallback_maps "
-                  f"{cfg.train.fallback_maps!r} instead", file=sys.stderr)
-            src = cfg.train.fallback_maps
-    return load_maps(src, cfg.env.map_size, cfg.maps.largest_region)
 
 
 def env_state(env: SearchEnv) -> dict:
@@ -92,6 +77,10 @@ def load_env_state(env: SearchEnv, state: dict) -> None:
 
 
 class Trainer:
+    """One training run (under torchrun: this rank's share of it): the env, the algorithm, the
+    curriculum and the rollout buffer, stepped by `run` until train.total_steps, the curriculum's end
+    or train.max_wall_s; the main process also writes the run folder."""
+
     def __init__(self, cfg: Config, run_dir: str | os.PathLike | None = None, maps=None, resume: bool = False,
                  world=None):
         self.cfg = cfg
@@ -103,10 +92,8 @@ class Trainer:
         if tr.tune_allocator:
             tune_host_allocator()
         self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / tr.name
-        if self.main:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(tr.seed)
-        self.maps = maps if maps is not None else _maps_for(cfg)
+        self.maps = maps if maps is not None else resolve_training_maps(cfg)
         self.env = SearchEnv(cfg, self.maps, tr.num_envs, seed=tr.seed, device=cfg.device)
         self.device = dev = self.env.device
         self.gen = torch.Generator(device=dev)
@@ -119,6 +106,7 @@ class Trainer:
         self.fields = METRIC_FIELDS + [k for k in getattr(self.algo, "extra_fields", list)() if k not in METRIC_FIELDS]
         if world is not None:
             self.fields.append("world_size")
+        self.folder = RunFolder(self.run_dir, self.fields) if self.main else None
         if self.main:                            # train.log's only record of what `auto` became
             print(f"{tr.name}: {describe_precision(self.algo.precision, dev)}", file=sys.stderr)
         self.curriculum = Curriculum.from_config(cfg)
@@ -137,8 +125,7 @@ class Trainer:
         self.wall_s = 0.0
         self.best_score: tuple | None = None
         self._best_pending = False
-        self.rows: list[dict] = []
-        self.tb = None
+        self.rows: list[dict] = []               # every iteration's metrics row (on resume: metrics.csv's)
         # one entry per start or resume of this run: a run that moves machines may change its precision
         # (`auto`) and speed, and the checkpoint says where
         self.launches: list[dict] = []
@@ -151,14 +138,13 @@ class Trainer:
                     world.bind(self.algo)
             self.env.set_step_limits(*self.curriculum.step_limit_range())
             self.env.reset(0 if world is None else world.first_episode())   # torchrun: disjoint episodes per rank
-            if self.main:
-                save_config(cfg, self.run_dir / "config.yaml")
-                self._write_metrics_header()
+            if self.folder is not None:
+                self.folder.start(cfg)
         self.launches.append({"from_iteration": self.iteration, "precision": self.algo.precision,
                               "hardware": device_name(dev), "torch_threads": torch.get_num_threads(),
                               "world_size": 1 if world is None else world.size})
-        if tr.tensorboard and self.main:
-            self.tb = _tensorboard_writer(self.run_dir / "tb", purge_step=self.env_steps + 1 if resume else None)
+        if tr.tensorboard and self.folder is not None:
+            self.folder.open_tensorboard(purge_step=self.env_steps + 1 if resume else None)
 
     # ------------------------------------------------------------------ the loop
     def collect(self) -> None:
@@ -181,7 +167,7 @@ class Trainer:
             if observe is not None:
                 observe(t, reward, done, info)                              # e.g. imitate's probe statistics
             buf.rewards[t].copy_(reward)                                    # (E, N)
-            if finish_bonus:   # the learning signal only: the metrics and the curriculum keep SPEC 3's reward
+            if finish_bonus:   # the learning signal only: the metrics and the curriculum keep the reward
                 won = info.episode_success & done                           # (E,)
                 buf.rewards[t].add_((finish_bonus * (max_steps - info.episode_steps) * won).unsqueeze(1))
             buf.dones[t].copy_(done)                                        # (E,)
@@ -273,8 +259,8 @@ class Trainer:
                 self._best_pending = False
                 row = self.iterate()
                 self.rows.append(row)
-                if self.iteration % tr.log_every == 0 and self.main:
-                    self._append_metrics(row)
+                if self.iteration % tr.log_every == 0 and self.folder is not None:
+                    self.folder.append(row)
                 if self.world is not None:
                     self._best_pending = self.world.broadcast(self._best_pending)  # every rank saves together
                 if self._best_pending:
@@ -293,27 +279,11 @@ class Trainer:
         finally:
             if bar is not None:
                 bar.close()
-            if self.tb is not None:
-                self.tb.flush()
+            if self.folder is not None:
+                self.folder.flush()
         return self.rows
 
-    # ------------------------------------------------------------------ files
-    def _write_metrics_header(self) -> None:
-        path = self.run_dir / "metrics.csv"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(",".join(self.fields) + "\n")
-        os.replace(tmp, path)
-
-    def _append_metrics(self, row: dict) -> None:
-        with open(self.run_dir / "metrics.csv", "a", newline="") as f:
-            csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
-            f.flush()
-        if self.tb is not None:                              # train.tensorboard: the same row as scalars
-            for k in self.fields:
-                v = row.get(k)
-                if k != "env_steps" and isinstance(v, (int, float)) and not isinstance(v, bool):
-                    self.tb.add_scalar(f"train/{k}", v, global_step=row["env_steps"])
-
+    # ------------------------------------------------------------------ checkpoints
     def checkpoint_payload(self) -> dict:
         return {"kind": "train", "algo": self.cfg.algo.name, "config": self.cfg.to_dict(),
                 "policy": self.algo.policy_state(),
@@ -335,8 +305,8 @@ class Trainer:
                 payload = self.checkpoint_payload()
                 payload["trainer"].update(world_size=self.world.size, ranks=ranks)
                 save_checkpoint(path, payload)
-        if self.tb is not None:
-            self.tb.flush()
+        if self.folder is not None:
+            self.folder.flush()
 
     def _rank_state(self) -> dict:
         """What differs between torchrun ranks: the env, the sampling generator, the running returns and
@@ -357,51 +327,20 @@ class Trainer:
         if not hasattr(self.algo, "warm_start"):
             raise ValueError(f"algo.init_from is set, but algo.name={self.cfg.algo.name} takes no warm start "
                              f"(hct, happo, happo_nc, mappo and masac do)")
-        path = resolve_path(source)
         try:
-            ckpt = load_checkpoint(path, map_location=self.device)
+            ckpt = load_checkpoint(resolve_path(source), map_location=self.device)
         except CheckpointError as exc:
             raise CheckpointError(f"algo.init_from: {exc}") from None
-        trained, here = ckpt["config"], self.cfg.to_dict()
-        # the observation (SPEC 2) and the team critic's input have the same shape for every team size, so
-        # a deliberate transfer (algo.init_team_size: any) may start N agents from one shared actor
-        other_size = self.cfg.algo.init_team_size == "any"
-        keys = ("env.map_size", "network") if other_size else ("env.num_agents", "env.map_size", "network")
-        problems = [f"{key}: checkpoint {_dig(trained, key)!r}, this run {_dig(here, key)!r}"
-                    for key in keys if _dig(trained, key) != _dig(here, key)]
-        if problems:
-            raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems)
-                                  + (" (algo.init_team_size=any starts another team size from a shared actor)"
-                                     if any(p.startswith("env.num_agents") for p in problems) else ""))
-        state = ckpt.get("algo_state") or {"actors": ckpt["policy"]["actors"]}
-        if _dig(trained, "env.num_agents") != _dig(here, "env.num_agents") and len(state["actors"]) != 1:
-            raise CheckpointError(f"algo.init_from {ckpt['path']}: algo.init_team_size=any starts "
-                                  f"{_dig(here, 'env.num_agents')} agents from one shared actor, and this "
-                                  f"checkpoint holds {len(state['actors'])} (one per agent of its team)")
-        self.algo.warm_start(state, ckpt["path"])
+        self.algo.warm_start(warm_start_state(ckpt, self.cfg.to_dict()), ckpt["path"])
         print(f"{self.cfg.train.name}: warm start from {ckpt['path']} ({ckpt['algo']}, "
               f"{ckpt.get('meta', {}).get('env_steps', '?')} env steps)", file=sys.stderr)
 
     def _resume(self) -> None:
+        """The state of the run folder's last.pt: algorithm, curriculum, counters, generator, env (this rank's
+        under torchrun); metrics.csv is cut back to the checkpoint's iteration."""
         ckpt = load_checkpoint(self.run_dir / "last.pt", map_location=self.device)
-        if ckpt["kind"] != "train":
-            raise ValueError(f"{ckpt['path']} is a {ckpt['kind']} checkpoint; --resume needs a run's last.pt")
-        saved, here = ckpt["config"], self.cfg.to_dict()
-        defaults = load_config(None).to_dict()
-        for key in ("algo", "env", "network", "curriculum"):
-            # a key added to configs/default.yaml after the run started is no difference while it keeps its
-            # default (the code's behaviour before the key existed); any other change is
-            changed = [k for k in set(saved[key]) | set(here[key])
-                       if saved[key].get(k, defaults[key].get(k)) != here[key].get(k)]
-            if changed:
-                raise ValueError(f"cannot resume {self.run_dir}: its config section {key!r} differs from this one "
-                                 f"in {', '.join(f'{key}.{k}' for k in sorted(changed))}")
+        check_resumable(ckpt, self.cfg.to_dict(), self.run_dir, 1 if self.world is None else self.world.size)
         st = ckpt["trainer"]
-        saved_world, world = int(st.get("world_size", 1)), 1 if self.world is None else self.world.size
-        if saved_world != world:
-            raise ValueError(f"cannot resume {self.run_dir}: it was trained with world_size {saved_world} "
-                             f"({'a plain python train.py' if saved_world == 1 else f'torchrun --nproc_per_node {saved_world}'}), "
-                             f"this run has world_size {world}")
         mine = st["ranks"][self.world.rank] if self.world is not None else st
         self.algo.load_state_dict({**ckpt["algo_state"], **mine.get("algo", {})})
         self.curriculum.load_state_dict(ckpt["curriculum"])
@@ -410,100 +349,16 @@ class Trainer:
         self.launches = list(ckpt.get("meta", {}).get("launches", []))   # absent before the record existed
         self.gen.set_state(mine["generator"].cpu())   # set_state takes a CPU ByteTensor, whatever the device
         self.ep_return.copy_(mine["ep_return"])
-        if "in_stage" in mine:                       # absent in resume states written before it existed
+        if "in_stage" in mine:                       # absent in resume states that do not hold the key
             self.in_stage.copy_(mine["in_stage"])
         load_env_state(self.env, mine["env"])
-        if not self.main:
-            return                                   # the run folder is rank 0's
-        # keep the metrics rows up to the checkpoint (a killed run may have logged past it)
-        path = self.run_dir / "metrics.csv"
-        rows = []
-        if path.is_file():
-            with open(path, newline="") as f:
-                # a row cut short by a kill has missing fields (None): dropped with the rows past the checkpoint
-                rows = [r for r in csv.DictReader(f)
-                        if None not in r.values() and r["iteration"].isdigit() and int(r["iteration"]) <= self.iteration]
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, self.fields, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(buf.getvalue())
-        os.replace(tmp, path)
-        self.rows = [{k: _num(v) for k, v in r.items()} for r in rows]
-        save_config(self.cfg, self.run_dir / "config.yaml")
-
-    # curves.png panels: (title, metrics.csv columns drawn in it; a trailing "_" matches every column with that prefix)
-    PANELS = [("mean episode reward", ["mean_reward", "window_R"]), ("success rate", ["success_rate"]),
-              ("curriculum E", ["E"]), ("critic explained variance", ["explained_variance"]),
-              ("grad norm before clipping", ["grad_norm_actor_", "grad_norm_critic"]),
-              ("entropy per agent", ["entropy_agent_"]), ("approx-KL, clip fraction", ["approx_kl", "clip_fraction"]),
-              ("eq. 10 factor by position", ["factor_mean_pos_", "factor_std_pos_"]),
-              ("imitation accuracy", ["set_accuracy", "probe_set_accuracy", "accuracy", "probe_accuracy"]),
-              ("learner alone", ["probe_success_rate"]), ("imitation loss", ["imitation_loss"])]
+        if self.folder is not None:                  # the run folder is rank 0's
+            self.rows = self.folder.resume(self.cfg, self.iteration)
 
     def plot(self) -> None:
-        """curves.png: reward, success rate and curriculum E against env steps, plus every diagnostics panel
-        whose columns this algorithm logs (PANELS)."""
-        if not self.rows or not self.main:
-            return
-        import math as _math
-
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        x = [r["env_steps"] for r in self.rows]
-
-        def columns(spec):
-            out = []
-            for c in spec:
-                out += [f for f in self.fields if (f.startswith(c) if c.endswith("_") else f == c)]
-            return [c for c in dict.fromkeys(out)
-                    if any(isinstance(r.get(c), (int, float)) and _math.isfinite(r.get(c)) for r in self.rows)]
-
-        panels = [(title, cols) for title, spec in self.PANELS if (cols := columns(spec))]
-        ncol = 4
-        nrow = -(-len(panels) // ncol)
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for ax, (title, cols) in zip(axes.flat, panels):
-            for c in cols:
-                ax.plot(x, [r.get(c, float("nan")) if isinstance(r.get(c), (int, float)) else float("nan")
-                            for r in self.rows], lw=1, label=c)
-            if len(cols) > 1:
-                ax.legend(fontsize=6)
-            ax.set_xlabel("environment steps")
-            ax.set_title(title)
-            ax.grid(alpha=0.3)
-        for ax in list(axes.flat)[len(panels):]:
-            ax.axis("off")
-        fig.suptitle(f"{self.cfg.train.name} ({self.cfg.algo.name}, {self.cfg.env.scenario})")
-        fig.tight_layout()
-        tmp = self.run_dir / "curves.tmp.png"
-        fig.savefig(tmp, dpi=80)
-        plt.close(fig)
-        os.replace(tmp, self.run_dir / "curves.png")
-
-
-def _tensorboard_writer(log_dir: Path, purge_step: int | None = None):
-    """train.tensorboard: a SummaryWriter in runs/<name>/tb/ (a resumed run hides the events past its checkpoint)."""
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError as exc:
-        raise ImportError(f"train.tensorboard=true needs the tensorboard package ({exc}); "
-                          f"install the marl extra: pip install -e \".[marl]\"") from None
-    return SummaryWriter(log_dir=str(log_dir), purge_step=purge_step, flush_secs=30)
-
-
-def _dig(cfg: dict, dotted: str):
-    return lookup(cfg, dotted, None)
-
-
-def _num(v: str):
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return v
-    return int(f) if f.is_integer() and "." not in str(v) and "e" not in str(v).lower() else f
+        """curves.png of the rows so far (the main process's)."""
+        if self.folder is not None:
+            self.folder.plot(self.rows, f"{self.cfg.train.name} ({self.cfg.algo.name}, {self.cfg.env.scenario})")
 
 
 def train(config: str | os.PathLike | None, overrides=(), run_dir=None, world=None) -> Trainer:

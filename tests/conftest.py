@@ -58,3 +58,33 @@ def shared_maps_path():
     if not SHARED_MAPS.is_file():
         pytest.skip(f"{SHARED_MAPS} is absent")
     return SHARED_MAPS
+
+
+_PROBED: dict = {}
+
+
+def taichi_backend(arch: str) -> str | None:
+    """None where Taichi starts on `arch` in a fresh process, else why not (probed once per session):
+    a process runs one Taichi arch, so the probe runs in a subprocess."""
+    import subprocess
+    if arch not in _PROBED:
+        code = (f"import taichi as ti; ti.init(arch=ti.{arch}, log_level=ti.ERROR); "
+                "print('ARCH', ti.lang.impl.current_cfg().arch.name)")
+        try:
+            run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+            got = [line.split()[1] for line in run.stdout.splitlines() if line.startswith("ARCH ")]
+            _PROBED[arch] = (None if got == [arch] else
+                             f"Taichi offers no {arch} device here (it started on {got[0] if got else 'nothing'}; "
+                             f"for vulkan on Debian: apt-get install mesa-vulkan-drivers libvulkan1)")
+        except subprocess.TimeoutExpired:
+            _PROBED[arch] = f"starting Taichi on {arch} took over 120 s"
+    return _PROBED[arch]
+
+
+@pytest.fixture
+def vulkan():
+    """Skips the test where Taichi has no Vulkan device."""
+    reason = taichi_backend("vulkan")
+    if reason:
+        pytest.skip(reason)
+    return "vulkan"

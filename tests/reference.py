@@ -1,4 +1,4 @@
-"""A plain-Python reference of the HMA-SAR world (SPEC 1-3), written from the spec for the tests.
+"""A plain-Python reference of the HMA-SAR world (docs/rules.md §World-3), written from the spec for the tests.
 
 It runs one episode at a time with Python loops and shares only the random draws
 (the counter hash, re-implemented here) with the kernels, so that whole

@@ -51,7 +51,7 @@ def test_pettingzoo_spaces_and_agents():
     assert set(obs) == set(env.agents) == set(env.possible_agents)
     for a, o in obs.items():
         assert space.contains(o), a
-        assert (o == -4.5).sum() == 1 and (o == 5.5).sum() == 2     # its own mark, two teammates (SPEC 2)
+        assert (o == -4.5).sum() == 1 and (o == 5.5).sum() == 2     # its own mark, two teammates (docs/rules.md §Observation)
     assert np.array_equal(env.state(), np.max(np.stack(list(obs.values())), 0))
     assert infos["agent_0"] == {"episode": 0, "step": 0, "found": 0, "collided": False}
     with pytest.raises(KeyError, match="agent_9"):

@@ -23,7 +23,7 @@ def cpu():
     init_taichi("cpu")
 
 
-# ---------------------------------------------------------------- plain-Python model of SPEC 7
+# ---------------------------------------------------------------- plain-Python model of docs/rules.md §Belief
 def py_open(known, r, c):
     h, w = known.shape
     return 0 <= r < h and 0 <= c < w and known[r, c] != WALL

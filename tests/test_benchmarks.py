@@ -55,3 +55,34 @@ def test_paired_difference_reads_old_and_new_rows_and_refuses_other_episodes(tmp
         paired.main([str(tmp_path / "a.json"), str(tmp_path / "c.json")])
     with pytest.raises(SystemExit, match="row 1 asked for"):
         paired.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--row-b", "1"])
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _metrics(path, E, iterations=None):
+    import csv
+    cols = ("iteration", "env_steps", "wall_s", "E", "window_R", "success_rate", "mean_found", "mean_length")
+    iterations = iterations or list(range(1, len(E) + 1))
+    with open(path / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for k, (it, e) in enumerate(zip(iterations, E)):
+            w.writerow([it, 2048 * it, 10.0 * it, e, 5.0 + k, 1.0 if k % 4 == 0 else 0.0, 0.5, e - 0.5])
+
+
+def test_curriculum_progress_reports_the_stage_and_refuses_a_gap(tmp_path, capsys):
+    progress = _load("curriculum_progress")
+    _metrics(tmp_path, [10] * 6 + [20] * 4)
+    assert progress.main([str(tmp_path), "--out", str(tmp_path / "p.png")]) == 0
+    out = capsys.readouterr().out
+    assert "stage 2 (E = 20, 4 iterations in it), 10 iterations, 20,480 env steps" in out
+    assert "success rate of the last 10 iterations 30.0 %" in out     # rows 0, 4, 8 of 10 succeed
+    assert (tmp_path / "p.png").stat().st_size > 0
+    _metrics(tmp_path, [10] * 4, iterations=[1, 2, 4, 5])
+    with pytest.raises(SystemExit, match="row 4 has iteration 4, expected 3"):
+        progress.main([str(tmp_path)])

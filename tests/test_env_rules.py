@@ -1,4 +1,4 @@
-"""Each rule of SPEC 1-3 on small hand-made maps, with hand-worked numbers."""
+"""Each rule of docs/rules.md §World-3 on small hand-made maps, with hand-worked numbers."""
 import numpy as np
 import pytest
 import torch

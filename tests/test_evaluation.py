@@ -8,10 +8,10 @@ from conftest import ROOT, make_cfg
 
 import evaluate as evaluate_script
 from hmasar_ti import load_maps, save_maps
-from hmasar_ti.evaluation import (EvaluationError, compute_metrics, evaluate, resolve_maps, run_config,
-                                  run_episodes)
+from hmasar_ti.checkpoint import CheckpointError
+from hmasar_ti.evaluation import EvaluationError, compute_metrics, evaluate, run_config, run_episodes
 from hmasar_ti.maps import MapError
-from hmasar_ti.policies import Policy, PolicyError, make_policy, register_learned_loader
+from hmasar_ti.policies import Policy, PolicyError, make_policy
 import hmasar_ti.policies as policies
 
 SMALL = ["eval.maps=generated:6:5", "eval.episodes=6", "eval.max_steps=40", "eval.scenarios=[alpha]",
@@ -65,12 +65,10 @@ def test_unknown_policy_and_missing_checkpoint_are_errors(maps, tmp_path):
         evaluate(cfg, ["hct"], checkpoint=str(tmp_path / "missing.pt"), progress=False, maps=maps)
 
 
-def test_no_trainer_installed_is_a_clear_error(maps, tmp_path, monkeypatch):
-    import hmasar_ti.checkpoint  # noqa: F401  (imported first, so that it cannot re-register)
+def test_unreadable_checkpoint_is_a_clear_error(maps, tmp_path):
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"")
-    monkeypatch.setitem(policies._LEARNED_LOADER, "fn", None)
-    with pytest.raises(PolicyError, match="no trainer is installed"):
+    with pytest.raises(CheckpointError, match="model.pt cannot be read"):
         evaluate(make_cfg(*SMALL), ["hct"], checkpoint=str(ckpt), progress=False, maps=maps)
 
 
@@ -92,8 +90,7 @@ def test_checkpoint_for_another_agent_count_is_an_error_and_learned_policies_get
         p.name, p.num_agents = name, 3
         return p
 
-    monkeypatch.setitem(policies._LEARNED_LOADER, "fn", None)
-    register_learned_loader(loader)
+    monkeypatch.setattr(policies, "load_learned", loader)
     with pytest.raises(PolicyError, match="trained for 3 agents.*has 2"):
         evaluate(make_cfg(*SMALL), ["hct"], checkpoint=str(ckpt), progress=False, maps=maps)
     res = evaluate(make_cfg(*SMALL, "eval.agents=[3]"), ["hct"], checkpoint=str(ckpt), progress=False, maps=maps)
@@ -115,31 +112,6 @@ def test_map_set_errors(tmp_path):
         evaluate(make_cfg(*SMALL, f"eval.maps={path}:2:2"), ["random"], progress=False)
 
 
-def test_relative_and_absent_map_files(tmp_path, monkeypatch):
-    notices = []
-    # a map source the user names that is absent is an error naming it, fall-back or not
-    cfg = make_cfg("eval.maps=no/such/file.npz:0:10", "eval.fallback_maps=generated:4:9")
-    with pytest.raises(EvaluationError, match=r"eval.maps = 'no/such/file.npz:0:10': map file .*no/such/file.npz "
-                                              r"does not exist"):
-        resolve_maps(cfg, notice=notices.append)
-    assert not notices
-    # the shipped default falls back (a checkout without ../shared), with a notice
-    monkeypatch.chdir(tmp_path)
-    got = resolve_maps(make_cfg("eval.fallback_maps=generated:4:9"), root=tmp_path / "elsewhere",
-                       notice=notices.append)
-    assert len(got) == 4 and got.source == "generated:4:9"
-    assert "absent" in notices[0] and "generated:4:9" in notices[0]
-    with pytest.raises(EvaluationError, match="does not exist"):
-        resolve_maps(make_cfg("eval.fallback_maps="), root=tmp_path / "elsewhere")
-    notices.clear()
-    # a relative path is taken from the repo root, whatever the working directory
-    save_maps(tmp_path / "three.npz", load_maps("generated:3:2"))
-    monkeypatch.chdir(tmp_path.parent)
-    got = resolve_maps(make_cfg(f"eval.maps={tmp_path.name}/three.npz:1:3"), root=tmp_path.parent,
-                       notice=notices.append)
-    assert len(got) == 2 and not notices
-
-
 def test_command_line_writes_the_table_json_plots_and_renders(tmp_path, capsys):
     out = tmp_path / "res.json"
     rc = evaluate_script.main(["--policy", "frontier,coordinated", "--out", str(out), "--render", "1",
@@ -159,7 +131,7 @@ def test_command_line_writes_the_table_json_plots_and_renders(tmp_path, capsys):
         assert row["ASC"] == pytest.approx(ref["ASC"]) and row["VFT"] == pytest.approx(ref["VFT"])
     assert (tmp_path / "res_alpha_agents.png").is_file() and (tmp_path / "res_beta_agents.png").is_file()
     # --replot draws the same plots from the file alone, the metrics and intervals as stored
-    from hmasar_ti.evaluation import read_json
+    from hmasar_ti.results import read_json
     again = read_json(out)
     assert [(r.policy, r.scenario, r.agents) for r in again] == [(r["policy"], r["scenario"], r["agents"]) for r in rows]
     for r, row in zip(again, rows):

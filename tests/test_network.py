@@ -11,7 +11,7 @@ torch.set_num_threads(1)
 
 
 def _observation(batch: int, size: int = 60, seed: int = 0) -> torch.Tensor:
-    """Maps with every kind of cell of SPEC §2: unknown, wall, stale free cells and agent marks."""
+    """Maps with every kind of cell of docs/rules.md §Observation: unknown, wall, stale free cells and agent marks."""
     g = torch.Generator().manual_seed(seed)
     kind = torch.randint(0, 3, (batch, size, size), generator=g)
     obs = torch.where(kind == 0, torch.full((), 0.5),

@@ -1,4 +1,4 @@
-"""kernels/paths.py: the single-BFS repeat term against the plain-Python two-BFS computation of SPEC 3."""
+"""kernels/paths.py: the single-BFS repeat term against the plain-Python two-BFS computation of docs/rules.md §Reward."""
 from __future__ import annotations
 
 import numpy as np

@@ -195,7 +195,7 @@ def test_rescue_keeps_its_goal_when_nothing_changes_or_its_own_view_reveals_it()
     policy.act(env)
     assert divmod(int(policy.goal[0, 0]), OPEN.shape[1]) == goal
     assert int(policy.kind[0, 0]) == rescue.KIND_FRONTIER
-    # its own step towards the goal reveals it: under the SPEC rule it walks on to it
+    # its own step towards the goal reveals it: under the rule of docs/rules.md §Planners it walks on to it
     env.step(torch.tensor([[int(policy.act(env)[0, 0]), DOWN]]))
     assert not paths_is_frontier(env, goal) and tuple(env.agent_pos[0, 0].tolist()) != goal
     policy.act(env)

@@ -13,7 +13,7 @@ CPU = torch.device("cpu")
 
 
 def spec_observations(B: int, N: int, S: int, seed: int) -> torch.Tensor:
-    """Maps with SPEC 2's values: unknown 0.5, wall 1.0, free tau in [0, 0.3], marks -4.5/-5.5/-6.5/5.5."""
+    """Maps with the values: unknown 0.5, wall 1.0, free tau in [0, 0.3], marks -4.5/-5.5/-6.5/5.5."""
     g = torch.Generator().manual_seed(seed)
     kind = torch.randint(0, 3, (B, N, S, S), generator=g)
     obs = torch.where(kind == 0, 0.5, torch.where(kind == 1, 1.0, 0.3 * torch.rand((B, N, S, S), generator=g)))

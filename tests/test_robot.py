@@ -124,14 +124,16 @@ def test_config_validators():
         load_config(None, ["robot.profile="])
 
 
-def test_layouts_agree_with_the_kernel():
-    from hmasar_ti.runtime import init_taichi
-    init_taichi("cpu")
+def test_limits_vector_and_headings_follow_the_kernel():
     from hmasar_ti.kernels import unicycle as U
-    assert U.NUM_LIMITS == R.NUM_LIMITS and U.MAX_REPLAY_TICKS == R.MAX_REPLAY_TICKS
-    assert U.HEADING_NAMES == R.HEADING_NAMES
     assert [U.ACTION_TO_HEADING[a] for a in range(4)] == [1, 3, 2, 0]
+    assert [R.heading_code(h) for h in ("east", "north", "west", "south")] == \
+        [U.HEADING_EAST, U.HEADING_NORTH, U.HEADING_WEST, U.HEADING_SOUTH]
     b = load_robot("turtlebot3_burger")
     vec = b.limits_vector(replay=False)
+    assert len(vec) == U.NUM_LIMITS
     assert vec[U.L_V] == b.v_limit and vec[U.L_W] == b.omega_limit and vec[U.L_HALF] == 0.08
-    assert vec[U.L_W_CLAMP] == 2.84 and vec[U.L_WHEEL_CLAMP] == 0.22 and vec[U.L_REPLAY] == 0.0
+    assert (vec[U.L_ACC], vec[U.L_ALPHA], vec[U.L_CELL]) == (2.5, 3.2, 0.25)
+    assert (vec[U.L_PERIOD], vec[U.L_DT]) == (b.step_period_s, b.control_dt_s)
+    assert vec[U.L_V_CLAMP] == 0.22 and vec[U.L_W_CLAMP] == 2.84 and vec[U.L_WHEEL_CLAMP] == 0.22
+    assert vec[U.L_REPLAY] == 0.0 and b.limits_vector()[U.L_REPLAY] == 1.0

@@ -12,10 +12,12 @@ from conftest import make_cfg
 
 import evaluate as evaluate_script
 from hmasar_ti import load_maps
+from hmasar_ti.env import SearchEnv
 from hmasar_ti.evaluation import ROBOT_KEYS, evaluate, run_config, run_episodes
-from hmasar_ti.export import episode_map
+from hmasar_ti.export import cell_centre, episode_map
 from hmasar_ti.policies import make_policy
-from hmasar_ti.robot import RobotError, RobotTracker, cell_centre, load_robot
+from hmasar_ti.robot import RobotError, load_robot
+from hmasar_ti.robot_tracker import RobotTracker, summarize_episodes
 
 EPISODES = 6
 SMALL = ["eval.maps=generated:6:5", f"eval.episodes={EPISODES}", "eval.max_steps=40", "eval.scenarios=[alpha]",
@@ -47,11 +49,9 @@ def run(maps, name="frontier", *overrides, robot="turtlebot3_burger", record=EPI
 def replay_cells(run_cfg, maps, res, count):
     """(count, max_steps + 1, N, 2) cells per step, from a replay of the logged actions in an env that
     holds finished episodes (as the renderer does): the finished episodes' true last cells."""
-    from hmasar_ti.rendering import _ReplayEnv
-    env = _ReplayEnv(run_cfg, maps, count, seed=run_cfg.eval.seed, device="cpu", keep_final_obs=False,
-                     history_len=int(run_cfg.hybrid.window))
+    env = SearchEnv(run_cfg, maps, count, seed=run_cfg.eval.seed, device="cpu", keep_final_obs=False,
+                    history_len=int(run_cfg.hybrid.window), hold_finished=True)
     env.reset()
-    env.hold = True
     cells = [env.agent_pos.clone()]
     for t in range(int(run_cfg.env.max_steps)):
         env.step(res.actions[:count, t].contiguous())
@@ -160,12 +160,10 @@ def test_tracker_keeps_only_recorded_episode_indices(U):
     assert tracker.ep_acc[1, 0, U.A_TURNS] == 0 and tracker.ep_acc[:, :, U.A_TURNS].sum() == 0   # ep 7 dropped
     with pytest.raises(RobotError, match=r"episodes \[0\] have not finished"):
         tracker.episode_summary()
-    assert tracker.summary()["episodes"] == 2                        # the lifetime totals hold both
-    from hmasar_ti import robot as R
-    assert [R._A[k] for k in ("steps", "moves", "turns", "uturns", "pos_err", "wheel")] == \
-        [U.A_STEPS, U.A_MOVES, U.A_TURNS, U.A_UTURNS, U.A_MAX_POS_ERR, U.A_MAX_WHEEL]
-    assert [R._T[k] for k in ("steps", "feasible", "time", "max_step", "episodes")] == \
-        [U.T_STEPS, U.T_FEASIBLE, U.T_TIME, U.T_MAX_STEP, U.T_EPISODES]
+    assert tracker.team[:, U.NUM_TEAM + U.T_EPISODES].sum() == 2      # the lifetime totals hold both
+    s = summarize_episodes(tracker.ep_acc[1:].numpy(), tracker.ep_team[1:].numpy(), tracker.profile)
+    assert (s["episodes"], s["agent_steps"], s["moves"], s["turns"], s["jumps"]) == (1, 1, 1.0, 0.0, 0)
+    assert s["mission_time_s"] == pytest.approx(tracker.profile.straight_time(), rel=1e-5)
 
 
 # ---------------------------------------------------------------- export

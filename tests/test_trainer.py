@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from conftest import make_cfg, mapset
-from hmasar_ti.checkpoint import CheckpointError, load_checkpoint, load_learned, save_checkpoint
+from hmasar_ti.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hmasar_ti.env import SearchEnv
-from hmasar_ti.policies import LearnedPolicy, PolicyError, make_policy
+from hmasar_ti.policies import LearnedPolicy, PolicyError, load_learned, make_policy
 from hmasar_ti.trainer import Trainer
 
 torch.set_num_threads(1)
@@ -187,7 +187,7 @@ def test_finish_bonus_pays_the_remaining_steps_at_a_success_and_only_to_the_lear
     t.collect()
     max_steps = t.cfg.env.max_steps
     wins = 0
-    running = torch.zeros(t.cfg.train.num_envs)            # SPEC 3 returns of the running episodes (mean over agents)
+    running = torch.zeros(t.cfg.train.num_envs)            # docs/rules.md §Reward returns of the running episodes (mean over agents)
     ended_returns = 0.0
     for i, (reward, done, success, steps) in enumerate(seen):
         won = success & done
@@ -198,7 +198,7 @@ def test_finish_bonus_pays_the_remaining_steps_at_a_success_and_only_to_the_lear
         ended_returns += float((running.double() * done.double()).sum())
         running.masked_fill_(done, 0.0)
     assert wins > 0                           # random play on these maps finds the one target within the rollout
-    # the metrics (and the curriculum) keep SPEC 3's reward: the ended episodes' returns hold no bonus
+    # the metrics (and the curriculum) keep the reward: the ended episodes' returns hold no bonus
     assert float(t.stats[1]) == pytest.approx(ended_returns, rel=1e-6)
 
 
@@ -255,7 +255,7 @@ def test_checkpoint_records_config_and_rejects_mismatch(tmp_path):
     env3 = SearchEnv(make_cfg("env.num_agents=3", "env.map_size=20", "env.num_targets=1"), room_maps(2, 4), 2)
     with pytest.raises(PolicyError, match="trained for 2 agents"):
         policy.reset(env3)
-    # and evaluation's make_policy goes through the registered loader
+    # and evaluation's make_policy goes through load_learned
     assert make_policy("hct", cfg, tmp_path / "last.pt", hybrid=False).learned
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="cannot be read"):
@@ -300,13 +300,13 @@ def test_learned_policy_is_batch_size_independent(tmp_path):
 
 
 def test_missing_map_file_falls_back_to_generated_maps(capsys):
-    from hmasar_ti.trainer import _maps_for
+    from hmasar_ti.maps import resolve_training_maps
     cfg = make_cfg("maps.source=../no/such/maps.npz:0:10", "train.fallback_maps=generated:3:0")
-    maps = _maps_for(cfg)
+    maps = resolve_training_maps(cfg)
     assert len(maps) == 3 and "absent" in capsys.readouterr().err
     from hmasar_ti.maps import MapError
     with pytest.raises(MapError):
-        _maps_for(make_cfg("maps.source=../no/such/maps.npz", "train.fallback_maps="))
+        resolve_training_maps(make_cfg("maps.source=../no/such/maps.npz", "train.fallback_maps="))
 
 
 def test_metrics_carry_the_diagnostics_and_the_team_critic_is_one_value_per_env(tmp_path):

@@ -9,7 +9,9 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hmasar_ti.robot import RobotTracker, cell_centre, load_robot, trajectory_rows
+from hmasar_ti.export import cell_centre, trajectory_rows
+from hmasar_ti.robot import RobotError, load_robot
+from hmasar_ti.robot_tracker import RobotTracker, summarize_episodes, unicycle_step
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +110,7 @@ def run_one(U, prev, new, heading, lim):
     p = torch.tensor([[prev]], dtype=torch.int32)
     q = torch.tensor([[new]], dtype=torch.int32)
     h = torch.tensor([[heading]], dtype=torch.int32)
-    out = U.unicycle_step(p, q, h, limits_tensor(lim))
+    out = unicycle_step(p, q, h, limits_tensor(lim))
     return out[0, 0], int(h[0, 0])
 
 
@@ -215,7 +217,7 @@ def test_euler_replay_ends_at_cell_centre(U):
         new[i, 0, 1] += dc
     for dt, tol in ((0.01, 1e-4), (0.05, 2e-3)):
         h = heading.clone()
-        out = U.unicycle_step(prev, new, h, limits_tensor(burger_limits(dt=dt)))
+        out = unicycle_step(prev, new, h, limits_tensor(burger_limits(dt=dt)))
         assert (out[:, 0, U.O_KIND] == 1).all()
         assert out[:, 0, U.O_POS_ERR].max().item() < tol
         assert out[:, 0, U.O_HEAD_ERR].max().item() < tol
@@ -249,7 +251,7 @@ def test_kernel_equals_reference_on_random_action_sequences(U):
                     r, c = pos[e, n, 0] + dr, pos[e, n, 1] + dc
                     if 0 <= r < H and 0 <= c < H:                # off-grid moves are blocked: the agent stays
                         new[e, n] = (r, c)
-        out = U.unicycle_step(torch.from_numpy(pos), torch.from_numpy(new), h_t, lt)
+        out = unicycle_step(torch.from_numpy(pos), torch.from_numpy(new), h_t, lt)
         for e in range(E):
             for n in range(N):
                 ref, ref_h[e, n] = ref_step(tuple(pos[e, n]), tuple(new[e, n]), int(ref_h[e, n]), lim)
@@ -283,19 +285,23 @@ def test_tracker_accumulates_like_the_reference(U):
     profile = load_robot("turtlebot3_burger", {"step_period_s": 2.7})
     rng = np.random.default_rng(3)
     E, N, T, H = 6, 2, 30, 8
-    tracker = RobotTracker(profile, E, N, "cpu", initial_heading="north")
+    # every episode gets its own row: env e starts episode e, and each finished one is followed by the next index
+    tracker = RobotTracker(profile, E, N, "cpu", initial_heading="north", num_episodes=E * (T + 1))
+    episode = np.arange(E, dtype=np.int32)
+    next_episode = E
     lim = burger_limits(period=2.7)
     pos = rng.integers(0, H, size=(E, N, 2)).astype(np.int32)
     ref_h = np.full((E, N), 1)
     cur = {k: np.zeros(E) for k in ("steps", "feasible", "time")}
     tot = {k: 0.0 for k in ("steps", "feasible", "time", "episodes", "agent_steps", "agent_feasible", "turns")}
     agent_cur = {k: np.zeros(E) for k in ("agent_steps", "agent_feasible", "turns")}
+    cur_err = np.zeros(E)
     max_err = 0.0
     for t in range(T):
         new = np.clip(pos + rng.integers(-1, 2, size=(E, N, 1)) * np.eye(2, dtype=np.int32)[rng.integers(0, 2, size=(E, N))],
                       0, H - 1).astype(np.int32)
         done = rng.random(E) < 0.15
-        tracker.update(torch.from_numpy(pos), torch.from_numpy(new), torch.from_numpy(done))
+        tracker.update(torch.from_numpy(pos), torch.from_numpy(new), torch.from_numpy(done), torch.from_numpy(episode))
         for e in range(E):
             durs, oks = [], []
             for n in range(N):
@@ -304,7 +310,7 @@ def test_tracker_accumulates_like_the_reference(U):
                 agent_cur["agent_steps"][e] += 1
                 agent_cur["agent_feasible"][e] += ref["feasible"]
                 agent_cur["turns"][e] += ref["turn"] != 0
-                max_err = max(max_err, ref["pos_err"])
+                cur_err[e] = max(cur_err[e], ref["pos_err"])
             cur["steps"][e] += 1
             cur["feasible"][e] += min(oks)
             cur["time"][e] += max(durs)
@@ -314,36 +320,51 @@ def test_tracker_accumulates_like_the_reference(U):
                 for k in agent_cur:
                     tot[k] += agent_cur[k][e]; agent_cur[k][e] = 0
                 tot["episodes"] += 1
+                max_err = max(max_err, cur_err[e])
+                cur_err[e] = 0.0
                 ref_h[e] = 1
+                episode[e] = next_episode
+                next_episode += 1
         assert np.array_equal(tracker.heading.numpy(), ref_h)
         pos = np.where(done[:, None, None], rng.integers(0, H, size=(E, N, 2)), new).astype(np.int32)
-    s = tracker.summary()
-    assert s["episodes"] == tot["episodes"] > 0 and not s["partial"]
-    all_steps = tot["agent_steps"] + agent_cur["agent_steps"].sum()
-    assert s["agent_steps"] == all_steps
-    assert s["feasible_share"] == pytest.approx((tot["agent_feasible"] + agent_cur["agent_feasible"].sum()) / all_steps)
-    assert s["team_feasible_share"] == pytest.approx((tot["feasible"] + cur["feasible"].sum())
-                                                     / (tot["steps"] + cur["steps"].sum()))
+    # the finished episodes' rows, in any order of their indices
+    finished = (tracker.ep_team[:, U.T_EPISODES] == 1).numpy()
+    assert finished.sum() == tot["episodes"] > 0
+    s = summarize_episodes(tracker.ep_acc.numpy()[finished], tracker.ep_team.numpy()[finished], profile)
+    assert s["episodes"] == tot["episodes"]
+    assert s["agent_steps"] == tot["agent_steps"]
+    assert s["feasible_share"] == pytest.approx(tot["agent_feasible"] / tot["agent_steps"])
+    assert s["team_feasible_share"] == pytest.approx(tot["feasible"] / tot["steps"])
     assert s["mission_time_s"] == pytest.approx(tot["time"] / tot["episodes"], rel=1e-5)
-    assert s["mission_time_fixed_s"] == pytest.approx(tot["steps"] / tot["episodes"] * 2.7)
-    assert s["turns_per_episode"] == pytest.approx(tot["turns"] / tot["episodes"])
-    assert s["max_pos_err_m"] == pytest.approx(max_err, abs=3e-5) and s["max_pos_err_m"] < 1e-4
+    assert s["mission_time_period_s"] == pytest.approx(tot["steps"] / tot["episodes"] * 2.7)
+    assert s["turns"] == pytest.approx(tot["turns"] / tot["episodes"])
+    assert s["max_pose_error_m"] == pytest.approx(max_err, abs=3e-5) and s["max_pose_error_m"] < 1e-4
     assert s["max_wheel_mps"] == pytest.approx(0.22, rel=1e-5) and s["jumps"] == 0
+    # the lifetime totals hold the finished episodes, the current tallies the running ones
+    acc, team = tracker.acc.numpy(), tracker.team.numpy()
+    assert acc[..., U.NUM_ACC + U.A_STEPS].sum() == tot["agent_steps"]
+    assert team[:, U.NUM_TEAM + U.T_EPISODES].sum() == tot["episodes"]
+    assert np.array_equal(acc[..., U.A_STEPS].sum(axis=1), agent_cur["agent_steps"])
+    assert np.array_equal(team[:, U.T_STEPS], cur["steps"])
+    assert np.array_equal(team[:, U.T_FEASIBLE], cur["feasible"])
 
 
-def test_tracker_partial_summary_and_jumps(U):
+def test_tracker_episode_summary_jumps_and_reset(U):
     profile = load_robot("turtlebot3_burger")
-    tracker = RobotTracker(profile, 2, 1, "cpu", replay=False)
+    tracker = RobotTracker(profile, 2, 1, "cpu", replay=False, num_episodes=2)
     prev = torch.tensor([[[3, 3]], [[3, 3]]], dtype=torch.int32)
     new = torch.tensor([[[2, 3]], [[7, 7]]], dtype=torch.int32)      # env 1 jumps (e.g. a reset)
-    out = tracker.update(prev, new)
+    out = tracker.update(prev, new, torch.tensor([True, True]), torch.tensor([0, 1], dtype=torch.int32))
     assert out[1, 0, U.O_KIND].item() == -1 and out[0, 0, U.O_POS_ERR].item() == 0.0   # replay off
-    s = tracker.summary()
-    assert s["partial"] and s["episodes"] == 0 and s["jumps"] == 1 and s["agent_steps"] == 1
-    assert s["mission_time_s"] == pytest.approx(0.25 / 0.22 + 0.22 / 2.5, rel=1e-5)
-    assert s["feasible_share"] == 1.0
+    s = tracker.episode_summary()
+    assert s["episodes"] == 2 and s["jumps"] == 1 and s["agent_steps"] == 1    # a jump is not a grid step
+    assert s["episode_mission_time_s"][0] == pytest.approx(0.25 / 0.22 + 0.22 / 2.5, rel=1e-5)
+    assert s["episode_mission_time_s"][1] == 0.0
+    assert s["feasible_share"] == 1.0 and s["max_pose_error_m"] == 0.0
     tracker.reset()
-    assert tracker.summary()["agent_steps"] == 0
+    assert not tracker.acc.any() and not tracker.team.any()
+    with pytest.raises(RobotError, match=r"episodes \[0, 1\] have not finished"):
+        tracker.episode_summary()
 
 
 def test_trajectory_rows_match_kernel(U):

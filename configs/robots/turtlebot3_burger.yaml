@@ -12,3 +12,16 @@ wheel_separation_m: 0.160
 wheel_radius_m: 0.033
 linear_acceleration_mps2: 2.5
 angular_acceleration_radps2: 3.2
+# Physics check (hmasar_ti/physics, evaluate.py --physics mujoco). Mass: TurtleBot3 specifications
+# (about 1 kg); collision box: turtlebot3_description urdf/turtlebot3_burger.urdf, base_link collision
+# box 0.140 x 0.140 x 0.143 m centred 0.032 m behind the wheel axle; the caster's collision 0.081 m
+# behind the axle; wheels 0.018 m wide; torque: DYNAMIXEL XL430-W250 stall torque at the 11.1 V
+# battery (1.4 N m). Turning in place the box's far corners sweep sqrt(0.102^2 + 0.070^2) = 0.124 m.
+mass_kg: 1.0
+chassis_length_m: 0.140
+chassis_width_m: 0.140
+chassis_height_m: 0.143
+chassis_offset_m: 0.032
+caster_offset_m: 0.081
+wheel_width_m: 0.018
+wheel_torque_max_nm: 1.4

@@ -6,7 +6,7 @@ import os
 from ..config import Config, load_config, resolve_path
 from ..maps import load_maps
 
-# SPEC 2: every observation value lies in [-6.5, 5.5]: own marks -4.5/-5.5/-6.5, tau in [0, 0.3],
+# docs/rules.md §Observation: every observation value lies in [-6.5, 5.5]: own marks -4.5/-5.5/-6.5, tau in [0, 0.3],
 # unknown 0.5, wall 1.0, a teammate 5.5
 OBS_LOW, OBS_HIGH = -6.5, 5.5
 

@@ -8,13 +8,13 @@
             {a: env.action_space(a).sample() for a in env.agents})
 
 - agents `agent_0 ... agent_{N-1}`; all of them finish together (the episode is the team's).
-- observation: agent i's (H, W) float32 map of SPEC 2, `Box(-6.5, 5.5)`; action `Discrete(4)` (up, down,
-  left, right, SPEC 1).
+- observation: agent i's (H, W) float32 map of docs/rules.md §Observation, `Box(-6.5, 5.5)`; action `Discrete(4)` (up, down,
+  left, right, docs/rules.md §World).
 - `terminations` on success (every target found) or, with env.collision: reset, on a collision;
   `truncations` at the episode's step limit (env.max_steps). After either, `agents` is empty and
   the next `step` is an error until `reset`.
 - `infos[agent]`: `episode` (its index), `step`, `found` (targets found so far), `collided` (this step).
-- `reset(seed=s)` makes s the seed of the counter-based streams (SPEC 1) and starts episode 0; a
+- `reset(seed=s)` makes s the seed of the counter-based streams (docs/rules.md §World) and starts episode 0; a
   `reset()` without a seed starts the next episode index; `options={"episode": i}` starts episode i
   (other option keys are ignored). Episode i runs on map i mod M, so the same (seed, episode, actions)
   give the same episode as in the batched SearchEnv.
@@ -42,16 +42,6 @@ from ._common import OBS_HIGH, OBS_LOW, build_config, build_maps
 NUM_ACTIONS = 4
 
 
-class _HeldEnv(SearchEnv):
-    """A SearchEnv that, once `hold` is set, leaves a finished episode as it ended."""
-
-    hold = False
-
-    def _start(self, mask):
-        if not self.hold:
-            super()._start(mask)
-
-
 class SearchParallelEnv(ParallelEnv):
     metadata = {"render_modes": ["rgb_array"], "name": "hmasar_search_v0", "is_parallelizable": True,
                 "render_fps": 10}
@@ -61,7 +51,8 @@ class SearchParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.cfg = cfg
         self.render_mode = render_mode
-        self.env = _HeldEnv(cfg, maps, 1, seed=seed, device=cfg.device, keep_final_obs=False)
+        # one episode per reset: a finished episode is held as it ended until the next reset
+        self.env = SearchEnv(cfg, maps, 1, seed=seed, device=cfg.device, keep_final_obs=False, hold_finished=True)
         self.num_agents_ = N = self.env.num_agents
         S = self.env.map_size
         self.possible_agents = [f"agent_{i}" for i in range(N)]
@@ -104,9 +95,7 @@ class SearchParallelEnv(ParallelEnv):
                 raise ValueError(f"options['episode'] must be an integer in [0, 2**31 - 1), got {episode!r}")
         self.episode = int(episode)
         self._next_episode = self.episode + 1
-        env.hold = False
         env.reset(first_episode=self.episode)
-        env.hold = True
         self.agents = self.possible_agents[:]
         self._read(collided=None)
         if self.render_mode is not None:

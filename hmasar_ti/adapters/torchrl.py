@@ -7,15 +7,15 @@
 
 Keys (batch_size [E]; the "agents" group has shape [E, N]):
 
-    ("agents", "observation")   (E, N, H, W) float32   SPEC 2, Bounded(-6.5, 5.5)
+    ("agents", "observation")   (E, N, H, W) float32   docs/rules.md §Observation, Bounded(-6.5, 5.5)
     ("agents", "action")        (E, N) int64 in 0..3, Categorical(4)   (categorical_actions=False: (E, N, 4) one-hot)
-    ("agents", "reward")        (E, N, 1) float32      SPEC 3, each agent's own
+    ("agents", "reward")        (E, N, 1) float32      docs/rules.md §Reward, each agent's own
     ("agents", "done" | "terminated" | "truncated")   (E, N, 1) bool, the team's flag for every agent
     "done" | "terminated" | "truncated"               (E, 1) bool
 terminated: success, or a collision with env.collision: reset; truncated: the episode's step limit.
 
 Auto-reset, the TorchRL way: SearchEnv starts the next episode of a finished environment inside
-`step` (SPEC 1). The adapter's step returns the finished episode's last observation in "next" (SearchEnv's
+`step` (docs/rules.md §World). The adapter's step returns the finished episode's last observation in "next" (SearchEnv's
 final_obs) with done set, and remembers which environments have already begun their next episode; the
 `reset` that TorchRL then issues with a "_reset" mask (rollout, collectors: `maybe_reset`) hands out
 those new episodes' first observations without restarting anything. A "_reset" of an environment

@@ -42,7 +42,7 @@ import torch.nn as nn
 
 from ..network import Actor, Critic, sample_categorical, stacked_logits, team_state
 from ..precision import autocast, resolve_precision
-from . import load_actors, register
+from .registry import load_actors, register
 from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize, policy_stats,
                      update_factor, weighted_advantage)
 from .rollout import Rollout

@@ -21,7 +21,7 @@ default `coordinated`), online, on the states that the learner itself reaches:
                  passes), so the PPO phase that starts from this checkpoint (`algo.init_from`) has a value.
 
 DAgger aggregates every labelled state; here a ring buffer (`algo.imitation_buffer` environment steps,
-observations stored as exact uint8 codes of SPEC 2's values, 3,600 bytes per agent at 60x60: 65,536
+observations stored as exact uint8 codes of the values, 3,600 bytes per agent at 60x60: 65,536
 steps x 2 agents = 472 MB) keeps the recent ones, and each iteration's `imitation_epochs x rollout`
 samples are drawn from it uniformly, so a state is still seen about `imitation_epochs` times in all but
 its minibatches are no longer one rollout's correlated steps (buffer 0: the rollout alone). The result
@@ -36,17 +36,17 @@ import torch
 from ..kernels.common import NEIGHBOURS
 
 from ..network import sample_categorical
-from . import register
+from .registry import register
 from .happo import HAPPO, Diagnostics
 from .rollout import Rollout
 from .teacher import TeacherLabels, target_log_prob
 
 PROBE_WINDOW = 32      # iterations over which the learner-alone success rate is reported
-MARK_VALUES = (0.5, 1.0, -4.5, -5.5, -6.5, 5.5)                   # unknown, wall, own marks, teammate (SPEC 2)
+MARK_VALUES = (0.5, 1.0, -4.5, -5.5, -6.5, 5.5)                   # unknown, wall, own marks, teammate (docs/rules.md §Observation)
 
 
 class ObservationCodec:
-    """SPEC 2's observation values <-> uint8 codes, exactly: codes 0..stale_steps are the free cells'
+    """the observation values <-> uint8 codes, exactly: codes 0..stale_steps are the free cells'
     tau = 0.3 * min(1, age / stale_steps) (computed in float32 the way kernels/observation.py does),
     the next six are unknown, wall and the agent marks. decode(encode(obs)) == obs."""
 
@@ -101,7 +101,7 @@ class LabelledStates:
 
 class DihedralAugment:
     """The 8 symmetries of the square grid (rotation by k x 90 degrees, then a mirror or not), applied to a
-    sampled state and to its target moves alike (`algo.imitation_augment: d4`). SPEC 1's world has them:
+    sampled state and to its target moves alike (`algo.imitation_augment: d4`). the world has them:
     4-connected moves, random walks and the teacher's shortest paths map onto themselves, so a rotated or
     mirrored state labelled with the rotated moves is as right a sample as the stored one: eight distinct
     states per stored one, for the same teacher labels, against fitting the buffer's states better than the

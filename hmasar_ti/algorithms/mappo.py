@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from . import register
+from .registry import register
 from .happo import HAPPO
 
 

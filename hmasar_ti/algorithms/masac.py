@@ -3,7 +3,7 @@
 - Actors: one per agent (algo.share_actor: false) or one shared, pi_i(a | o_i) over the 4 moves.
 - Critics: twin Q networks Q_k(o_i, a_{-i}) -> 4 values, one per own action a_i, so Q_k(o_i, a_i, a_{-i})
   is a value of the joint action; o_i is agent i's map, which already holds the whole team's
-  knowledge and every agent's position (SPEC 2). The critics are shared by the agents.
+  knowledge and every agent's position (docs/rules.md §Observation). The critics are shared by the agents.
 - Target critics, Polyak-averaged with algo.tau after every gradient step.
 - One entropy temperature alpha_i per agent, tuned towards target_entropy_ratio * log 4.
 - Replay buffer on the simulator's device; every iteration the trainer's rollout is appended and
@@ -33,7 +33,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..network import NUM_ACTIONS, Actor, MixerTrunk, layer_init, sample_categorical
-from . import load_actors, register
+from .registry import load_actors, register
 from .rollout import Rollout
 
 

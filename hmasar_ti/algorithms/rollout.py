@@ -17,7 +17,7 @@ class Rollout:
     actions: torch.Tensor    # (T, E, N) int64          a_t
     logp: torch.Tensor       # (T, E, N) float32        log pi_old(a_t | o_t)
     values: torch.Tensor     # (T, E, N) float32        critic output at o_t (normalised scale if value_norm); 0 for masac
-    rewards: torch.Tensor    # (T, E, N) float32        r_t of each agent (SPEC 3)
+    rewards: torch.Tensor    # (T, E, N) float32        r_t of each agent (docs/rules.md §Reward)
     dones: torch.Tensor      # (T, E) bool              the episode ended at step t (o_{t+1} is the next episode's)
     truncated: torch.Tensor  # (T, E) bool              ... at its step limit, without success
     final_obs: torch.Tensor  # (T, E, N, S, S) float32  last obs of the episode that ended at t (valid where dones)

@@ -1,10 +1,10 @@
-"""Target belief (SPEC 7, Fig. 1): where the targets not yet found can be, given the team's observations.
+"""Target belief (docs/rules.md §Belief, Fig. 1): where the targets not yet found can be, given the team's observations.
 
 belief[e, r, c] is the expected number of missing targets on cell (r, c) of environment e; it lives
 on the cells that may hold one, the known free cells and the unknown cells (assumed free), and sums
 to K - found. One launch of `update_belief` per step (after the env step, before the planner):
 
-1. diffuse by the random walk of SPEC 1: a cell keeps p / (n + 1) and passes p / (n + 1) to each of
+1. diffuse by the random walk of docs/rules.md §World: a cell keeps p / (n + 1) and passes p / (n + 1) to each of
    its n open 4-neighbours (open = inside the grid and not a known wall; an unknown cell counts as
    free, as a target there would see it). Mass on a cell that has just turned out to be a wall is
    dropped, not diffused: no target ever stood there;
@@ -12,7 +12,7 @@ to K - found. One launch of `update_belief` per step (after the env step, before
 3. renormalise to the number of targets still missing (the posterior of K - found exchangeable,
    independent walkers after a negative observation of the seen cells).
 
-The belief starts once targets exist (`spawned`, the SPEC 1 event; in beta its moment depends on the
+The belief starts once targets exist (`spawned`, the docs/rules.md §World event; in beta its moment depends on the
 map's free area, which the known map alone does not tell):
 
 * alpha: uniform over the open cells not visible at `exclusion_radius` from any agent's cell (the
@@ -120,7 +120,7 @@ def start_alpha(known: ti.template(), last_seen: ti.template(), agent_pos: ti.te
                 v = 1.0
                 count += 1
             out[e, r, c] = v
-    if count == 0:   # SPEC 1: with no eligible cell the targets start on any free cell
+    if count == 0:   # docs/rules.md §World: with no eligible cell the targets start on any free cell
         uniform_unseen(known, last_seen, out, e, now)
 
 

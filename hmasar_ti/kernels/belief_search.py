@@ -24,13 +24,13 @@ redone every step; a hysteresis factor keeps an agent on its goal against near t
 import taichi as ti
 
 from .common import FREE, F32_3, I8_3, I32_1, I32_2, I32_3, U8_1
-# the state columns and steps 1 and 4 are coordination's (FRONTIER is unused here)
-from .coordination import (ASSIGNED, GOAL, REACHED, STATE_COLUMNS, THROUGH, search_from_agent,  # noqa: F401
-                           search_through_teammates, step_towards_goals, window_sum)
+# the state columns, steps 1 and 4 and the greedy assignment of step 3 are coordination's (FRONTIER is
+# unused here); this module brings the utility
+from .coordination import (ASSIGNED, GOAL, I64_3, REACHED, STATE_COLUMNS, greedy_assignment,  # noqa: F401
+                           search_from_agent, step_towards_goals, window_sum)
 from .paths import NEIGHBOURS, NO_CELL, is_frontier
 
 MASS_UNIT = 1_000_000   # integer units of one expected target
-I64_3 = ti.types.vector(3, ti.i64)
 LAYERS = 3
 SEEN = 0                # layer order in the `integral` scratch
 BEHIND = 1
@@ -87,12 +87,17 @@ def goal_gain(known: ti.template(), integral: ti.template(), state: ti.template(
 
 @ti.func
 def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
-              state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32, radius: ti.i32,
-              offset: ti.i32, hysteresis_milli: ti.i32, rank_milli: ti.i32) -> I64_3:
+              state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32,
+              params: ti.math.ivec4) -> I64_3:
     """(cell, utility numerator, utility denominator) of the agent's best goal; NO_CELL if none.
+    params = (radius, offset, hysteresis_milli, rank_milli).
 
     The numerator is gain x the hysteresis and rank factors in thousandths (below 2^31 x 2^12), the
     denominator path length + offset (below 2^17), so the cross products fit in 64 bits."""
+    radius = params[0]
+    offset = params[1]
+    hysteresis_milli = params[2]
+    rank_milli = params[3]
     num_agents = state.shape[1]
     best = NO_CELL
     best_num = ti.i64(0)
@@ -131,7 +136,6 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
     width = known.shape[2]
     stride = width + 1
     layer = (height + 1) * stride
-    num_agents = agent_pos.shape[1]
     for e, a in actions:
         if active[e]:
             search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
@@ -149,29 +153,6 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
                     at = (r + 1) * stride + c + 1
                     for L in ti.static(range(LAYERS)):
                         integral[e, L * layer + at] = integral[e, L * layer + at - stride] + row[L]
-            for a in range(num_agents):
-                state[e, a, ASSIGNED] = 0
-            for _ in range(num_agents):
-                pick = -1
-                pick_goal = NO_CELL
-                pick_num = ti.i64(0)
-                pick_den = ti.i64(1)
-                for a in range(num_agents):
-                    if not state[e, a, ASSIGNED]:
-                        res = best_goal(known, dist, queue, integral, state, e, a, state[e, a, REACHED],
-                                        state[e, a, GOAL], radius, offset, hysteresis_milli, rank_milli)
-                        if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
-                            reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
-                            res = best_goal(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL],
-                                            radius, offset, hysteresis_milli, rank_milli)
-                        goal = ti.cast(res[0], ti.i32)
-                        num = res[1]
-                        den = res[2]
-                        if pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den)):
-                            pick = a
-                            pick_goal = goal
-                            pick_num = num
-                            pick_den = den
-                state[e, pick, GOAL] = pick_goal
-                state[e, pick, ASSIGNED] = 1
+            greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
+                              ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli), best_goal)
             step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

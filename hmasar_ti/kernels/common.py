@@ -84,3 +84,23 @@ def is_wall(maps: ti.template(), m: ti.i32, r: ti.i32, c: ti.i32) -> ti.i32:
 @ti.func
 def map_of(episode: ti.i32, num_maps: ti.i32) -> ti.i32:
     return episode % num_maps
+
+
+@ti.func
+def copied_in(arr: ti.template()):
+    """Makes `arr` an argument the kernel reads, without reading it at run time.
+
+    Where Taichi copies a CPU tensor to the device and back at each launch (Vulkan, Metal), it
+    copies in only the arguments the kernel reads, but copies back every argument it writes, whole:
+    the elements of a write-only argument that the kernel leaves alone come back as whatever the
+    device buffer held. A kernel that writes part of an array (a mask, a subset of rows) and never
+    reads it calls this for that array, once, anywhere in the kernel."""
+    if arr.shape[0] < 0:
+        if ti.static(len(arr.shape) == 1):
+            arr[0] = arr[0]
+        elif ti.static(len(arr.shape) == 2):
+            arr[0, 0] = arr[0, 0]
+        elif ti.static(len(arr.shape) == 3):
+            arr[0, 0, 0] = arr[0, 0, 0]
+        else:
+            arr[0, 0, 0, 0] = arr[0, 0, 0, 0]

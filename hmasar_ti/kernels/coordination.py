@@ -89,12 +89,20 @@ def window_sum(integral: ti.template(), e: ti.i32, base: ti.i32, stride: ti.i32,
                    ti.min(ti.min(r0, r1) + radius, height - 1), ti.min(ti.min(c0, c1) + radius, width - 1))
 
 
+I64_3 = ti.types.vector(3, ti.i64)
+
+
 @ti.func
 def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
-              state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32, radius: ti.i32,
-              beta_milli: ti.i32, hysteresis_milli: ti.i32, rank_milli: ti.i32) -> ti.math.ivec2:
-    """(cell, utility): the reached cell (other than the agent's own) of largest utility with a positive
-    gain, given the goals of the agents already assigned; NO_CELL if none."""
+              state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32,
+              params: ti.math.ivec4) -> I64_3:
+    """(cell, utility, 1): the reached cell (other than the agent's own) of largest utility with a positive
+    gain, given the goals of the agents already assigned; NO_CELL if none. params = (radius,
+    beta_milli, hysteresis_milli, rank_milli)."""
+    radius = params[0]
+    beta_milli = params[1]
+    hysteresis_milli = params[2]
+    rank_milli = params[3]
     height = known.shape[1]
     width = known.shape[2]
     stride = width + 1
@@ -130,7 +138,7 @@ def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), i
             if best < 0 or u > best_u:
                 best = cell
                 best_u = u
-    return ti.math.ivec2(best, best_u)
+    return I64_3(ti.cast(best, ti.i64), ti.cast(best_u, ti.i64), ti.i64(1))
 
 
 # ---------------------------------------------------------------- the steps kernels/belief_search.py shares
@@ -162,6 +170,43 @@ def search_through_teammates(known: ti.template(), dist: ti.template(), queue: t
     state[e, a, REACHED] = res[0]
     state[e, a, THROUGH] = 1
     return res[0]
+
+
+@ti.func
+def greedy_assignment(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+                      agent_pos: ti.template(), state: ti.template(), e: ti.i32, avoid_agents: ti.i32,
+                      params: ti.math.ivec4, goal_of: ti.template()):
+    """Burgard's greedy assignment for environment e: each of N rounds, of the agents without a goal,
+    the one whose best goal has the largest utility takes it. goal_of(known, dist, queue, integral,
+    state, e, a, reached, previous, params) -> (cell, utility numerator, denominator > 0), the
+    planner's utility of the agent's best goal given the goals assigned so far; utilities compare as
+    fractions (cross products in 64 bits). An agent with no goal that teammates box in plans again
+    through them."""
+    num_agents = agent_pos.shape[1]
+    for a in range(num_agents):
+        state[e, a, ASSIGNED] = 0
+    for _ in range(num_agents):
+        pick = -1
+        pick_goal = NO_CELL
+        pick_num = ti.i64(0)
+        pick_den = ti.i64(1)
+        for a in range(num_agents):
+            if not state[e, a, ASSIGNED]:
+                res = goal_of(known, dist, queue, integral, state, e, a, state[e, a, REACHED], state[e, a, GOAL],
+                              params)
+                if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
+                    reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
+                    res = goal_of(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL], params)
+                goal = ti.cast(res[0], ti.i32)
+                num = res[1]
+                den = res[2]
+                if pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den)):
+                    pick = a
+                    pick_goal = goal
+                    pick_num = num
+                    pick_den = den
+        state[e, pick, GOAL] = pick_goal
+        state[e, pick, ASSIGNED] = 1
 
 
 @ti.func
@@ -220,26 +265,6 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
                     at = (r + 1) * stride + c + 1
                     integral[e, at] = integral[e, at - stride] + row[0]
                     integral[e, layer + at] = integral[e, layer + at - stride] + row[1]
-            for a in range(num_agents):
-                state[e, a, ASSIGNED] = 0
-            # Burgard's greedy assignment: each round, of the agents without a goal, the one whose best
-            # goal has the largest utility takes it
-            for _ in range(num_agents):
-                pick = -1
-                pick_goal = NO_CELL
-                pick_u = 0
-                for a in range(num_agents):
-                    if not state[e, a, ASSIGNED]:
-                        res = best_goal(known, dist, queue, integral, state, e, a, state[e, a, REACHED],
-                                        state[e, a, GOAL], radius, cost, hysteresis_milli, rank_milli)
-                        if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
-                            reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
-                            res = best_goal(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL],
-                                            radius, cost, hysteresis_milli, rank_milli)
-                        if pick < 0 or (res[0] >= 0 and (pick_goal < 0 or res[1] > pick_u)):
-                            pick = a
-                            pick_goal = res[0]
-                            pick_u = res[1]
-                state[e, pick, GOAL] = pick_goal
-                state[e, pick, ASSIGNED] = 1
+            greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
+                              ti.math.ivec4(radius, cost, hysteresis_milli, rank_milli), best_goal)
             step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, now, e)

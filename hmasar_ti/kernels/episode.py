@@ -1,7 +1,7 @@
-"""Episode start: forget the known map, place agents (and alpha targets), draw the step limit (SPEC 1)."""
+"""Episode start: forget the known map, place agents (and alpha targets), draw the step limit (docs/rules.md §World)."""
 import taichi as ti
 
-from .common import I8_3, I32_1, I32_2, I32_3, I32_4, STREAM_STEP_LIMIT, U8_1, U8_3, below, draw_u32
+from .common import I8_3, I32_1, I32_2, I32_3, I32_4, STREAM_STEP_LIMIT, U8_1, U8_3, below, copied_in, draw_u32
 from .movement import place_agents
 from .targets import place_targets_alpha
 from .timestamps import clear_env_hw
@@ -37,6 +37,10 @@ def start_episodes(maps: U8_3, map_start: I32_2, free_count: I32_1, known: I8_3,
                    agent_pos: I32_3, history: I32_4, target_pos: I32_3, mask: U8_1, seed: ti.u32,
                    start_radius: ti.f32, exclusion_radius: ti.i32, alpha: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32):
     """Start the episode `episode[e]` in every masked environment e (the first view comes after)."""
+    # written for the masked environments only, and some never read
+    for arr in ti.static((known, last_seen, step, found, spawned, step_limit, known_free, agent_pos, history,
+                          target_pos)):
+        copied_in(arr)
     for e in range(agent_pos.shape[0]):
         if mask[e]:
             start_env(maps, map_start, free_count, known, last_seen, episode, step, found, spawned, step_limit,

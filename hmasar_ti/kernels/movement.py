@@ -1,4 +1,4 @@
-"""Sequential agent movement with collision flags, and agent placement at an episode start (SPEC 1)."""
+"""Sequential agent movement with collision flags, and agent placement at an episode start (docs/rules.md §World)."""
 import taichi as ti
 
 from .common import (I32_1, I32_2, I32_3, I32_4, STREAM_AGENT_PLACE, STREAM_START_CENTRE, U8_2, U8_3, below,

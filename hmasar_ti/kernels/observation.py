@@ -1,11 +1,18 @@
-"""The per-agent observation of SPEC 2 (Fig. 4): the team's timestamp map plus position marks.
+"""The per-agent observation of docs/rules.md §Observation (Fig. 4): the team's timestamp map plus position marks.
 
-The maps arrive flattened (known and last_seen as (E*H*W,), obs as (E*N*H*W,)): the CPU
-backend indexes a flat row faster than a 4-d one, and this kernel is the widest write of a step.
+obs arrives flattened to (E*N*H*W,): the CPU backend indexes a flat row faster than a 4-d one,
+and this kernel is the widest write of a step. The team map (known, last_seen) arrives as (E, H, W)
+or flattened to (E*H*W,) (`map_at` reads either).
+
+Every storage is one argument of a kernel: on a backend that copies each tensor argument to the
+device and back (Vulkan, Metal: Taichi does so for CPU tensors), two views of one tensor passed
+side by side are two copies, and the copy-back of one overwrites what was written through the
+other. So where the CPU writes the observation as int64 float pairs (`packed`), obs is that int64
+view alone, and single floats (the position marks) are written into their half of a pair.
 """
 import taichi as ti
 
-from .common import FREE, I32_1, I32_3, I32_4, U8_1, WALL
+from .common import FREE, I32_1, I32_3, I32_4, U8_1, WALL, copied_in
 
 UNKNOWN_VALUE = 0.5
 WALL_VALUE = 1.0
@@ -16,7 +23,9 @@ OTHER_MARK = 5.5
 I8_FLAT = ti.types.ndarray(dtype=ti.i8, ndim=1)
 I32_FLAT = ti.types.ndarray(dtype=ti.i32, ndim=1)
 F32_FLAT = ti.types.ndarray(dtype=ti.f32, ndim=1)
-I64_FLAT = ti.types.ndarray(dtype=ti.i64, ndim=1)
+# a team map as (E, H, W) or flattened (E*H*W,): `map_at` reads either
+I8_MAP = ti.types.ndarray(dtype=ti.i8)
+I32_MAP = ti.types.ndarray(dtype=ti.i32)
 
 
 @ti.func
@@ -60,14 +69,41 @@ def trail_cell(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti
 
 
 @ti.func
+def map_at(arr: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32, height: ti.template(), width: ti.template()):
+    """arr[e, r, c] of a team map given as (E, H, W) or flattened to (E*H*W,)."""
+    if ti.static(len(arr.shape) == 1):
+        return arr[(e * height + r) * width + c]
+    else:
+        return arr[e, r, c]
+
+
+def packs(width: int, cell_threads: bool) -> bool:
+    """Whether the one-thread-per-environment observation stores int64 float pairs: rows of even width."""
+    return not cell_threads and width % 2 == 0
+
+
+@ti.func
+def store_value(obs: ti.template(), i: ti.i32, v: ti.f32, packed: ti.template()):
+    """obs element i = v, obs being the float32 elements or, `packed`, their int64 pairs (little-endian:
+    element 2j in the low half of word j)."""
+    if ti.static(packed):
+        shift = ti.cast((i % 2) * 32, ti.u64)
+        word = ti.cast(obs[i // 2], ti.u64)
+        bits = ti.cast(ti.bit_cast(ti.cast(v, ti.f32), ti.u32), ti.u64)
+        obs[i // 2] = ti.cast((word & ~(ti.u64(0xFFFFFFFF) << shift)) | (bits << shift), ti.i64)
+    else:
+        obs[i] = v
+
+
+@ti.func
 def write_row(obs: ti.template(), known: ti.template(), last_seen: ti.template(), e: ti.i32, r: ti.i32, now: ti.i32,
               inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(), width: ti.template()):
-    """One map row of every agent's observation: the team map is the same for all of them."""
+    """One map row of every agent's observation (float32 elements): the team map is the same for all of them."""
     cells = height * width
-    src = e * cells + r * width
     dst = e * num_agents * cells + r * width
     for c in range(width):
-        v = cell_value(known[src + c], last_seen[src + c], now, inv_stale)
+        v = cell_value(map_at(known, e, r, c, height, width), map_at(last_seen, e, r, c, height, width), now,
+                       inv_stale)
         for a in range(num_agents):
             obs[dst + a * cells + c] = v
 
@@ -80,24 +116,24 @@ def cell_chunk(cells: int) -> int:
     return max([d for d in range(2, min(cells, CELL_CHUNK) + 1, 2) if cells % d == 0] or [0])
 
 
-
-
 @ti.func
 def write_chunk(obs64: ti.template(), known: ti.template(), last_seen: ti.template(), table: ti.template(), e: ti.i32,
-                q: ti.i32, now: ti.i32, stale_steps: ti.i32, num_agents: ti.template(), cells: ti.template(),
-                chunk: ti.template()):
-    """Cells chunk*q .. chunk*(q+1)-1 of environment e's team map into every agent's observation.
+                r: ti.i32, q: ti.i32, now: ti.i32, stale_steps: ti.i32, num_agents: ti.template(),
+                height: ti.template(), width: ti.template(), chunk: ti.template()):
+    """Cells chunk*q .. chunk*(q+1)-1 of row r of environment e's team map into every agent's observation.
 
     The values are computed first, unrolled into registers: no store intervenes, so the inputs'
     data pointers are loaded once and LLVM can vectorise the arithmetic. Then they are stored as
     int64 pairs: Taichi 1.7's CPU code reloads an ndarray's data pointer before every store, so
     halving the stores matters more than their width."""
-    src = e * cells + q * chunk
+    cells = ti.static(height * width)
+    col = q * chunk
     bits = ti.Vector([ti.u32(0)] * chunk, dt=ti.u32)
     for i in ti.static(range(chunk)):
-        bits[i] = ti.bit_cast(table_value(table, known[src + i], last_seen[src + i], now, stale_steps), ti.u32)
+        bits[i] = ti.bit_cast(table_value(table, map_at(known, e, r, col + i, height, width),
+                                          map_at(last_seen, e, r, col + i, height, width), now, stale_steps), ti.u32)
     for a in range(num_agents):
-        dst = ((e * num_agents + a) * cells + q * chunk) // 2
+        dst = ((e * num_agents + a) * cells + r * width + col) // 2
         for j in ti.static(range(chunk // 2)):
             obs64[dst + j] = ti.cast(ti.cast(bits[2 * j], ti.u64) | (ti.cast(bits[2 * j + 1], ti.u64) << ti.u64(32)),
                                      ti.i64)
@@ -106,12 +142,14 @@ def write_chunk(obs64: ti.template(), known: ti.template(), last_seen: ti.templa
 @ti.func
 def write_marks(obs: ti.template(), history: ti.template(), agent_pos: ti.template(), e: ti.i32, t: ti.i32,
                 height: ti.i32, width: ti.i32):
-    write_marks_n(obs, history, agent_pos, e, t, agent_pos.shape[1], history.shape[2], height, width)
+    write_marks_n(obs, history, agent_pos, e, t, agent_pos.shape[1], history.shape[2], height, width, False)
 
 
 @ti.func
 def write_marks_n(obs: ti.template(), history: ti.template(), agent_pos: ti.template(), e: ti.i32, t: ti.i32,
-                  num_agents: ti.template(), ring: ti.template(), height: ti.template(), width: ti.template()):
+                  num_agents: ti.template(), ring: ti.template(), height: ti.template(), width: ti.template(),
+                  packed: ti.template()):
+    """The position marks of environment e into obs (float32 elements, or int64 pairs where `packed`)."""
     cells = height * width
     for a in range(num_agents):
         base = (e * num_agents + a) * cells
@@ -120,10 +158,10 @@ def write_marks_n(obs: ti.template(), history: ti.template(), agent_pos: ti.temp
             cell = trail_ring(history, e, a, t, back, ring)
             if ti.static(back == 0):
                 cell = ti.math.ivec2(agent_pos[e, a, 0], agent_pos[e, a, 1])
-            obs[base + cell[0] * width + cell[1]] = SELF_MARKS[back]
+            store_value(obs, base + cell[0] * width + cell[1], SELF_MARKS[back], packed)
         for b in range(num_agents):
             if b != a:
-                obs[base + agent_pos[e, b, 0] * width + agent_pos[e, b, 1]] = OTHER_MARK
+                store_value(obs, base + agent_pos[e, b, 0] * width + agent_pos[e, b, 1], OTHER_MARK, packed)
 
 
 @ti.kernel
@@ -134,6 +172,7 @@ def build_observation(known: I8_FLAT, last_seen: I32_FLAT, step: I32_1, agent_po
     otherwise only the masked environments (final observations of finished episodes), one thread each."""
     inv_stale = 1.0 / stale_steps
     num_agents = agent_pos.shape[1]
+    copied_in(obs)   # written for the masked environments only, never read
     if ti.static(all_envs):
         for e, r in ti.ndrange(step.shape[0], height):
             write_row(obs, known, last_seen, e, r, step[e], inv_stale, num_agents, height, width)
@@ -149,61 +188,66 @@ def build_observation(known: I8_FLAT, last_seen: I32_FLAT, step: I32_1, agent_po
 
 @ti.func
 def write_cell(obs: ti.template(), known: ti.template(), last_seen: ti.template(), step: ti.template(), i: ti.i32,
-               inv_stale: ti.f32, num_agents: ti.template(), cells: ti.template()):
-    """Flat observation element i from the team map: one thread per element, so that on CUDA a
+               inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(), width: ti.template()):
+    """Flat observation element i from the team map: one thread per element, so that on a GPU a
     warp's stores land in consecutive addresses."""
+    cells = ti.static(height * width)
     e = i // (num_agents * cells)
     c = i % cells
-    obs[i] = cell_value(known[e * cells + c], last_seen[e * cells + c], step[e], inv_stale)
+    r, col = c // width, c % width
+    obs[i] = cell_value(map_at(known, e, r, col, height, width), map_at(last_seen, e, r, col, height, width), step[e],
+                        inv_stale)
 
 
 @ti.func
-def write_env_observation(obs: ti.template(), obs64: ti.template(), known: ti.template(), last_seen: ti.template(),
-                          table: ti.template(), step: ti.template(), agent_pos: ti.template(), history: ti.template(),
-                          e: ti.i32, stale_steps: ti.i32, inv_stale: ti.f32, num_agents: ti.template(),
-                          height: ti.template(), width: ti.template(), ring: ti.template()):
-    """Environment e's observation in one thread (CPU): for an even H*W in chunks of cells stored as
-    float pairs through obs64 (obs viewed as int64), else row by row; then the position marks."""
-    cells = ti.static(height * width)
-    if ti.static(cells % 2 == 0):
-        chunk = ti.static(cell_chunk(cells))
-        for q in range(cells // chunk):
-            write_chunk(obs64, known, last_seen, table, e, q, step[e], stale_steps, num_agents, cells, chunk)
+def write_env_observation(obs: ti.template(), known: ti.template(), last_seen: ti.template(), table: ti.template(),
+                          step: ti.template(), agent_pos: ti.template(), history: ti.template(), e: ti.i32,
+                          stale_steps: ti.i32, inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(),
+                          width: ti.template(), ring: ti.template()):
+    """Environment e's observation in one thread (CPU): for an even width in chunks of a row's cells
+    stored as float pairs (obs is the int64 view, `packs`), else row by row; then the position marks."""
+    packed = ti.static(packs(width, False))
+    if ti.static(packed):
+        chunk = ti.static(cell_chunk(width))
+        for r in range(height):
+            for q in range(width // chunk):
+                write_chunk(obs, known, last_seen, table, e, r, q, step[e], stale_steps, num_agents, height, width,
+                            chunk)
     else:
         for r in range(height):
             write_row(obs, known, last_seen, e, r, step[e], inv_stale, num_agents, height, width)
-    write_marks_n(obs, history, agent_pos, e, step[e], num_agents, ring, height, width)
+    write_marks_n(obs, history, agent_pos, e, step[e], num_agents, ring, height, width, packed)
 
 
 @ti.func
-def write_observation(obs: ti.template(), obs64: ti.template(), known: ti.template(), last_seen: ti.template(),
-                      table: ti.template(), step: ti.template(), agent_pos: ti.template(), history: ti.template(),
-                      stale_steps: ti.i32, inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(),
-                      width: ti.template(), ring: ti.template(), cell_threads: ti.template()):
-    """Every environment's observation (parallel loops: call it at a kernel's outermost scope).
+def write_observation(obs: ti.template(), known: ti.template(), last_seen: ti.template(), table: ti.template(),
+                      step: ti.template(), agent_pos: ti.template(), history: ti.template(), stale_steps: ti.i32,
+                      inv_stale: ti.f32, num_agents: ti.template(), height: ti.template(), width: ti.template(),
+                      ring: ti.template(), cell_threads: ti.template()):
+    """Every environment's observation (parallel loops: call it at a kernel's outermost scope); obs
+    as `env.observation_argument` gives it.
 
-    `cell_threads` (CUDA): one thread per element, so that a warp's stores are consecutive, then
+    `cell_threads` (GPU): one thread per element, so that a warp's stores are consecutive, then
     the marks. Otherwise one thread per environment (`write_env_observation`): one parallel loop,
     so one wait for the slowest thread, which on a busy CPU is the cost of a loop."""
     if ti.static(cell_threads):
         for i in range(step.shape[0] * num_agents * height * width):
-            write_cell(obs, known, last_seen, step, i, inv_stale, num_agents, height * width)
+            write_cell(obs, known, last_seen, step, i, inv_stale, num_agents, height, width)
         for e in range(step.shape[0]):
-            write_marks_n(obs, history, agent_pos, e, step[e], num_agents, ring, height, width)
+            write_marks_n(obs, history, agent_pos, e, step[e], num_agents, ring, height, width, False)
     else:
         for e in range(step.shape[0]):
-            write_env_observation(obs, obs64, known, last_seen, table, step, agent_pos, history, e, stale_steps,
-                                  inv_stale, num_agents, height, width, ring)
+            write_env_observation(obs, known, last_seen, table, step, agent_pos, history, e, stale_steps, inv_stale,
+                                  num_agents, height, width, ring)
 
 
 @ti.kernel
-def build_observation_static(known: I8_FLAT, last_seen: I32_FLAT, table: F32_FLAT, step: I32_1, agent_pos: I32_3,
-                             history: I32_4, obs: F32_FLAT, obs64: I64_FLAT, stale_steps: ti.i32,
-                             num_agents: ti.template(),
-                             height: ti.template(), width: ti.template(), ring: ti.template(),
-                             cell_threads: ti.template()):
+def build_observation_static(known: I8_MAP, last_seen: I32_MAP, table: F32_FLAT, step: I32_1, agent_pos: I32_3,
+                             history: I32_4, obs: ti.types.ndarray(ndim=1), stale_steps: ti.i32,
+                             num_agents: ti.template(), height: ti.template(), width: ti.template(),
+                             ring: ti.template(), cell_threads: ti.template()):
     """`build_observation` of every environment, compiled for one (agents, height, width, ring):
-    constant sizes give constant strides and loop bounds. obs64 is obs viewed as int64 (for an odd
-    number of elements, any int64 array: it is not read then), table the `value_table` of stale_steps."""
-    write_observation(obs, obs64, known, last_seen, table, step, agent_pos, history, stale_steps, 1.0 / stale_steps,
+    constant sizes give constant strides and loop bounds. known and last_seen are (E, H, W) or flat,
+    obs is `env.observation_argument(obs, width, cell_threads)`, table the `value_table` of stale_steps."""
+    write_observation(obs, known, last_seen, table, step, agent_pos, history, stale_steps, 1.0 / stale_steps,
                       num_agents, height, width, ring, cell_threads)

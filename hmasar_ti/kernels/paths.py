@@ -1,9 +1,9 @@
-"""Shortest paths over the known free cells (4-connected, unit cost) and the repeat term i_rep of SPEC 3.
+"""Shortest paths over the known free cells (4-connected, unit cost) and the repeat term i_rep of docs/rules.md §Reward.
 
 The BFS keeps its distance field and queue in caller-provided scratch rows of H*W cells,
 so per-thread memory is bounded on every backend.
 
-For the planners (SPEC 4): `bfs_search` (BFS that also finds the nearest frontier cell, optionally
+For the planners (docs/rules.md §Planners): `bfs_search` (BFS that also finds the nearest frontier cell, optionally
 stopping there, optionally not entering teammates' cells), `first_step` (the first action of a
 shortest path, walked back from the goal through the distance field) and the kernel `plan_paths`,
 one BFS per (environment, agent) in one launch: the distance field, the nearest frontier cell, the
@@ -236,7 +236,9 @@ def bfs_through_first_step(known: ti.template(), last_seen: ti.template(), e: ti
                         queue[s0, s1, tail] = nxt
                         tail += 1
                     elif (dist[s0, s1, nxt] >> 1) == level:
-                        dist[s0, s1, nxt] |= flag
+                        # a plain read-modify-write (the row is this thread's): an atomic OR on an
+                        # ndarray element silently voids the whole shader on Vulkan
+                        dist[s0, s1, nxt] = dist[s0, s1, nxt] | flag
     return ti.math.ivec2(best, tail)
 
 

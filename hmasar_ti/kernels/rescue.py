@@ -1,4 +1,4 @@
-"""The rescue algorithm of SPEC 4 (paper §IV-C) and the switch of the hybrid decision mechanism.
+"""The rescue algorithm of docs/rules.md §Planners (paper §IV-C) and the switch of the hybrid decision mechanism.
 
 Goal = the nearest frontier cell; if none is left, the nearest cell of largest tau. The agent walks
 a shortest path to it over the known free cells (recomputed each step, so a shortcut that opens up
@@ -12,7 +12,7 @@ is taken; the length never exceeds the planned one) and re-plans when
   updates the stored stamp).
 
 With `replan_any`, any view (the agent's own included) triggers the re-plan: a departure from
-the SPEC's literal rule, switched by `planner.rescue_replan: any`.
+the rules' (docs/rules.md) literal rule, switched by `planner.rescue_replan: any`.
 
 Per-(environment, agent) state, one int32 row `state[e, a, :]`:
 OWNER (episode index the row belongs to; a new episode clears the row), GOAL (cell row * W + col),

@@ -1,4 +1,4 @@
-"""The per-agent reward r = r_e + r_s of SPEC 3 (eqs. 1-2)."""
+"""The per-agent reward r = r_e + r_s of docs/rules.md §Reward (eqs. 1-2)."""
 import taichi as ti
 
 from .common import F32_2, I32_2, U8_2

@@ -1,23 +1,24 @@
-"""One environment step of SPEC 1 in one launch: the rules of the other kernel files composed per
+"""One environment step of docs/rules.md §World in one launch: the rules of the other kernel files composed per
 environment, with the auto-reset and the observation, for a configuration fixed at compile time.
 
 The separate kernels (movement.move_agents, targets.walk_targets, visibility.view_terms, ...) take
 8-12 launches and about 70 tensor arguments per step, and a host read of `done` decides whether the
-reset launches run. Here the rules run in SPEC 1's order (agents move, targets walk, views against
+reset launches run. Here the rules run in the order (agents move, targets walk, views against
 the old map, refresh, detection and spawn, repeat term, reward, episode end), the finished
 environments take the next episode indices in index order (a serial pass: the only step that
 couples environments) and restart masked on the device, and the observation is written. Sizes
 (agents, targets, map height and width, history ring, disc rows) are template arguments, so loops
 have constant bounds and index arithmetic constant strides.
-The results are those of the separate kernels, bit for bit (tests/test_fused_step.py).
+The results are those of the separate kernels, bit for bit (tests/test_step.py against
+tests/reference_step.py). With `restart_finished` = 0 a finished environment is held as it ended:
+no new episode index, no restart, its observation that of the ended episode.
 """
 import taichi as ti
 
-from .common import F32_2, I8_3, I32_1, I32_2, I32_3, I32_4, U8_2, U8_3, map_of
+from .common import F32_2, I8_3, I32_1, I32_2, I32_3, I32_4, U8_2, U8_3, copied_in, map_of
 from .episode import start_env
 from .movement import move_env
-from .observation import (F32_FLAT, I8_FLAT, I32_FLAT, I64_FLAT, write_env_observation, write_marks_n,
-                          write_observation, write_row)
+from .observation import F32_FLAT, write_env_observation, write_marks_n, write_observation, write_row
 from .paths import repeat_term_of
 from .reward import reward_of
 from .targets import detect_env, walk_target
@@ -83,19 +84,37 @@ def episode_end(found: ti.template(), step: ti.template(), step_limit: ti.templa
 
 @ti.func
 def restart(maps: ti.template(), map_start: ti.template(), free_count: ti.template(), radius_choices: ti.template(),
-            disc: ti.template(), known: ti.template(), last_seen: ti.template(), known_flat: ti.template(),
-            last_seen_flat: ti.template(), episode: ti.template(), step: ti.template(), found: ti.template(),
+            disc: ti.template(), known: ti.template(), last_seen: ti.template(), episode: ti.template(), step: ti.template(), found: ti.template(),
             spawned: ti.template(), step_limit: ti.template(), known_free: ti.template(), agent_pos: ti.template(),
             history: ti.template(), target_pos: ti.template(), view_r: ti.template(), sight: ti.template(),
             new_cells: ti.template(), freshness: ti.template(), final_obs: ti.template(), e: ti.i32, seed: ti.u32,
             start_radius: ti.f32, exclusion_radius: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
-            num_agents: ti.template(), num_targets: ti.template(), height: ti.template(), width: ti.template(),
-            ring: ti.template(), num_disc: ti.template(), alpha: ti.template(), keep_final: ti.template()):
-    """The finished environment e: its final observation, then SearchEnv._start (episode[e] is the new one)."""
+            restart_finished: ti.i32, num_agents: ti.template(), num_targets: ti.template(), height: ti.template(),
+            width: ti.template(), ring: ti.template(), num_disc: ti.template(), alpha: ti.template(), keep_final: ti.template()):
+    """The finished environment e: its final observation, then (unless held) SearchEnv._start, episode[e]
+    being the new one."""
     if ti.static(keep_final):
         for r in range(height):
-            write_row(final_obs, known_flat, last_seen_flat, e, r, step[e], inv_stale, num_agents, height, width)
-        write_marks_n(final_obs, history, agent_pos, e, step[e], num_agents, ring, height, width)
+            write_row(final_obs, known, last_seen, e, r, step[e], inv_stale, num_agents, height, width)
+        write_marks_n(final_obs, history, agent_pos, e, step[e], num_agents, ring, height, width, False)
+    if restart_finished:
+        restart_env(maps, map_start, free_count, radius_choices, disc, known, last_seen, episode, step, found, spawned,
+                    step_limit, known_free, agent_pos, history, target_pos, view_r, sight, new_cells, freshness, e,
+                    seed, start_radius, exclusion_radius, limit_lo, limit_hi, inv_stale, num_agents, num_targets,
+                    height, width, num_disc, alpha)
+
+
+@ti.func
+def restart_env(maps: ti.template(), map_start: ti.template(), free_count: ti.template(),
+                radius_choices: ti.template(), disc: ti.template(), known: ti.template(), last_seen: ti.template(),
+                episode: ti.template(), step: ti.template(), found: ti.template(), spawned: ti.template(),
+                step_limit: ti.template(), known_free: ti.template(), agent_pos: ti.template(),
+                history: ti.template(), target_pos: ti.template(), view_r: ti.template(), sight: ti.template(),
+                new_cells: ti.template(), freshness: ti.template(), e: ti.i32, seed: ti.u32, start_radius: ti.f32,
+                exclusion_radius: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
+                num_agents: ti.template(), num_targets: ti.template(), height: ti.template(), width: ti.template(),
+                num_disc: ti.template(), alpha: ti.template()):
+    """SearchEnv._start for environment e, whose episode[e] is the new episode."""
     start_env(maps, map_start, free_count, known, last_seen, episode, step, found, spawned, step_limit, known_free,
               agent_pos, history, target_pos, e, seed, start_radius, exclusion_radius, ti.static(1 if alpha else 0),
               limit_lo, limit_hi, num_targets, height, width)
@@ -107,29 +126,30 @@ def restart(maps: ti.template(), map_start: ti.template(), free_count: ti.templa
 
 @ti.kernel
 def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I32_1, disc: I32_2,
-              known: I8_3, last_seen: I32_3, known_flat: I8_FLAT, last_seen_flat: I32_FLAT, episode: I32_1,
+              known: I8_3, last_seen: I32_3, episode: I32_1,
               step: I32_1, found: I32_1, spawned: I32_1, step_limit: I32_1,
               known_free: I32_1, agent_pos: I32_3, history: I32_4, target_pos: I32_3, actions: I32_2,
               view_r: I32_2, sight: U8_3, collided: U8_2, repeating: U8_2, new_cells: I32_2, freshness: F32_2,
               found_by: I32_2, repeat_term: I32_2, reward: F32_2, dist: I32_3, queue: I32_3,
               flags: U8_2, ep_stats: I32_2,
-              next_episode: I64_1, obs: F32_FLAT, obs64: I64_FLAT, final_obs: F32_FLAT, value_table: F32_FLAT,
+              next_episode: I64_1, obs: ti.types.ndarray(ndim=1), final_obs: F32_FLAT, value_table: F32_FLAT,
               seed: ti.u32, stale_steps: ti.i32, repeat_count: ti.i32, repeat_window: ti.i32, toward: ti.i32,
               beta_spawn: ti.f32, min_explored: ti.i32, start_radius: ti.f32, exclusion_radius: ti.i32,
               limit_lo: ti.i32, limit_hi: ti.i32,
               explore_scale: ti.f32, explore_weight: ti.f32, collision_weight: ti.f32, repeat_weight: ti.f32,
-              find_reward: ti.f32, view_weight: ti.f32, view_offset: ti.f32,
+              find_reward: ti.f32, view_weight: ti.f32, view_offset: ti.f32, restart_finished: ti.i32,
               num_agents: ti.template(), num_targets: ti.template(), height: ti.template(), width: ti.template(),
               ring: ti.template(), num_disc: ti.template(), alpha: ti.template(), collision_reset: ti.template(),
               keep_final: ti.template(), per_env: ti.template(), cell_threads: ti.template()):
     """SearchEnv.step after the action check. Writes obs (and, with `keep_final`, final_obs of the
     finished environments), reward, flags (3, E) uint8 = done, success, truncated, and ep_stats (3, E)
-    = the finished episodes' steps, targets found and episode index (valid where done). known_flat and
-    last_seen_flat are flat views of known and last_seen, obs64 the int64 view of obs, value_table
-    observation.value_table's (see observation.write_observation). dist rows must be all -1 on entry
-    and are left so. `per_env` (CPU) runs each environment's rules in one thread, then its restart
-    and observation in one thread; otherwise (CUDA) one loop per rule, over agents where the rule is
-    per agent, and `cell_threads` writes the observation one thread per element."""
+    = the finished episodes' steps, targets found and episode index (valid where done). obs is
+    env.observation_argument(obs, width, cell_threads), final_obs flat (any float32 array without
+    `keep_final`: it is not touched then), value_table observation.value_table's. Every tensor
+    argument is a storage of its own: no two are views of one tensor. dist rows must be all -1 on
+    entry and are left so. `per_env` (CPU) runs each environment's rules in one thread, then its
+    restart and observation in one thread; otherwise (GPU) one loop per rule, over agents where the
+    rule is per agent, and `cell_threads` writes the observation one thread per element."""
     inv_stale = 1.0 / stale_steps
     num_maps = maps.shape[0]
     if ti.static(per_env):
@@ -180,20 +200,24 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
     # finished environments take the next unused episode indices, in index order
     ti.loop_config(serialize=True)
     for e in range(step.shape[0]):
-        if flags[0, e]:
+        if e == 0:
+            # written for the finished environments only, never read
+            copied_in(ep_stats)
+            copied_in(final_obs)
+        if flags[0, e] and restart_finished:
             episode[e] = ti.cast(next_episode[0], ti.i32)
-            next_episode[0] += 1
+            next_episode[0] = next_episode[0] + 1
     # the auto-reset, masked (no host read of `done` decides whether it runs), and the observation: on the
-    # CPU in the same thread as its environment's restart, on CUDA one thread per element afterwards
+    # CPU in the same thread as its environment's restart, on a GPU one thread per element afterwards
     for e in range(step.shape[0]):
         if flags[0, e]:
-            restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, known_flat, last_seen_flat,
-                    episode, step, found, spawned, step_limit, known_free, agent_pos, history, target_pos, view_r,
+            restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, episode, step, found, spawned, step_limit, known_free, agent_pos, history, target_pos, view_r,
                     sight, new_cells, freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo,
-                    limit_hi, inv_stale, num_agents, num_targets, height, width, ring, num_disc, alpha, keep_final)
+                    limit_hi, inv_stale, restart_finished, num_agents, num_targets, height, width, ring, num_disc,
+                    alpha, keep_final)
         if ti.static(per_env):
-            write_env_observation(obs, obs64, known_flat, last_seen_flat, value_table, step, agent_pos, history, e,
-                                  stale_steps, inv_stale, num_agents, height, width, ring)
+            write_env_observation(obs, known, last_seen, value_table, step, agent_pos, history, e, stale_steps,
+                                  inv_stale, num_agents, height, width, ring)
     if ti.static(not per_env):
-        write_observation(obs, obs64, known_flat, last_seen_flat, value_table, step, agent_pos, history, stale_steps,
-                          inv_stale, num_agents, height, width, ring, cell_threads)
+        write_observation(obs, known, last_seen, value_table, step, agent_pos, history, stale_steps, inv_stale,
+                          num_agents, height, width, ring, cell_threads)

@@ -1,4 +1,4 @@
-"""Targets: placement, the random walk of Fig. 1, detection and the beta-scenario spawn (SPEC 1)."""
+"""Targets: placement, the random walk of Fig. 1, detection and the beta-scenario spawn (docs/rules.md §World)."""
 import taichi as ti
 
 from .common import (FREE, I8_3, I32_1, I32_2, I32_3, NEIGHBOURS, STREAM_BETA_SPAWN, STREAM_TARGET_PLACE,
@@ -116,12 +116,12 @@ def detect_env(maps: ti.template(), m: ti.i32, known: ti.template(), last_seen: 
             seen = 0
             for a in range(num_agents):
                 if visible_hw(maps, m, agent_pos[e, a, 0], agent_pos[e, a, 1], r, c, view_r[e, a], height, width):
-                    found_by[e, a] += 1
+                    found_by[e, a] = found_by[e, a] + 1
                     seen = 1
             if seen:
                 target_pos[e, k, 0] = -1
                 target_pos[e, k, 1] = -1
-                found[e] += 1
+                found[e] = found[e] + 1
     if spawned[e] == 0 and ti.cast(known_free[e], ti.f32) >= beta_spawn * ti.cast(free_count[m], ti.f32):
         spawn_beta(maps, known, last_seen, target_pos, e, m, episode, now, seed, min_explored, height, width,
                    num_targets)

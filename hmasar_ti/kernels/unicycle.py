@@ -90,7 +90,6 @@ per thread is a handful of scalars.
 import math
 
 import taichi as ti
-import torch
 
 from .movement import action_delta
 
@@ -323,28 +322,28 @@ def unicycle_track_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
             kind, feasible, duration, turn, pos_err, head_err, wheel = _step(
                 prev_pos, new_pos, heading, limits, out, e, n)
             if kind < 0:
-                acc[e, n, A_JUMPS] += 1.0
+                acc[e, n, A_JUMPS] = acc[e, n, A_JUMPS] + 1.0
             else:
                 any_step = 1
-                acc[e, n, A_STEPS] += 1.0
-                acc[e, n, A_FEASIBLE] += feasible
-                acc[e, n, A_DURATION] += duration
+                acc[e, n, A_STEPS] = acc[e, n, A_STEPS] + 1.0
+                acc[e, n, A_FEASIBLE] = acc[e, n, A_FEASIBLE] + feasible
+                acc[e, n, A_DURATION] = acc[e, n, A_DURATION] + duration
                 if kind == 1:
-                    acc[e, n, A_MOVES] += 1.0
-                    acc[e, n, A_FEASIBLE_MOVES] += feasible
+                    acc[e, n, A_MOVES] = acc[e, n, A_MOVES] + 1.0
+                    acc[e, n, A_FEASIBLE_MOVES] = acc[e, n, A_FEASIBLE_MOVES] + feasible
                 if turn != 0:
-                    acc[e, n, A_TURNS] += 1.0
+                    acc[e, n, A_TURNS] = acc[e, n, A_TURNS] + 1.0
                 if turn == 2:
-                    acc[e, n, A_UTURNS] += 1.0
+                    acc[e, n, A_UTURNS] = acc[e, n, A_UTURNS] + 1.0
                 acc[e, n, A_MAX_POS_ERR] = ti.max(acc[e, n, A_MAX_POS_ERR], ti.cast(pos_err, ti.f64))
                 acc[e, n, A_MAX_HEAD_ERR] = ti.max(acc[e, n, A_MAX_HEAD_ERR], ti.cast(head_err, ti.f64))
                 acc[e, n, A_MAX_WHEEL] = ti.max(acc[e, n, A_MAX_WHEEL], ti.cast(wheel, ti.f64))
                 step_max = ti.max(step_max, duration)
                 all_ok = ti.min(all_ok, feasible)
         if any_step == 1:
-            team[e, T_STEPS] += 1.0
-            team[e, T_FEASIBLE] += all_ok
-            team[e, T_TIME] += step_max
+            team[e, T_STEPS] = team[e, T_STEPS] + 1.0
+            team[e, T_FEASIBLE] = team[e, T_FEASIBLE] + all_ok
+            team[e, T_TIME] = team[e, T_TIME] + step_max
             team[e, T_MAX_STEP] = ti.max(team[e, T_MAX_STEP], ti.cast(step_max, ti.f64))
         if done[e] != 0:
             # the finished episode's tallies, keyed by its index, where that index is recorded
@@ -368,7 +367,7 @@ def unicycle_track_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
                     if ch >= A_MAX_POS_ERR:
                         acc[e, n, NUM_ACC + ch] = ti.max(acc[e, n, NUM_ACC + ch], cur)
                     else:
-                        acc[e, n, NUM_ACC + ch] += cur
+                        acc[e, n, NUM_ACC + ch] = acc[e, n, NUM_ACC + ch] + cur
                     acc[e, n, ch] = 0.0
                 heading[e, n] = initial_heading
             for ch in range(NUM_TEAM):
@@ -376,9 +375,9 @@ def unicycle_track_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
                 if ch == T_MAX_STEP:
                     team[e, NUM_TEAM + ch] = ti.max(team[e, NUM_TEAM + ch], cur)
                 elif ch == T_EPISODES:
-                    team[e, NUM_TEAM + ch] += 1.0
+                    team[e, NUM_TEAM + ch] = team[e, NUM_TEAM + ch] + 1.0
                 else:
-                    team[e, NUM_TEAM + ch] += cur
+                    team[e, NUM_TEAM + ch] = team[e, NUM_TEAM + ch] + cur
                 team[e, ch] = 0.0
 
 
@@ -393,43 +392,3 @@ def moved_cells_kernel(prev_pos: ti.types.ndarray(dtype=ti.i32, ndim=3),
             d = action_delta(actions[e, n])   # the movement kernel's own action table
         new_pos[e, n, 0] = prev_pos[e, n, 0] + d[0]
         new_pos[e, n, 1] = prev_pos[e, n, 1] + d[1]
-
-
-# ---------------------------------------------------------------- Python entry points
-def _i32(t: torch.Tensor) -> torch.Tensor:
-    return t if t.dtype == torch.int32 and t.is_contiguous() else t.to(torch.int32).contiguous()
-
-
-def unicycle_step(prev_pos: torch.Tensor, new_pos: torch.Tensor, heading: torch.Tensor,
-                  limits: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
-    """One launch for every (env, agent) step.
-
-    prev_pos, new_pos: (E, N, 2) int32 (row, col); heading: (E, N) int32 quarter-turn codes, updated
-    in place; limits: (NUM_LIMITS,) float32; out: (E, N, NUM_OUT) float32, allocated if None.
-    Returns out (channels O_*).
-    """
-    if heading.dtype != torch.int32 or not heading.is_contiguous():
-        raise TypeError("heading must be a contiguous int32 tensor (it is updated in place)")
-    E, N = heading.shape
-    if prev_pos.shape != (E, N, 2) or new_pos.shape != (E, N, 2):
-        raise ValueError(f"positions must be (E, N, 2) = ({E}, {N}, 2); got {tuple(prev_pos.shape)} "
-                         f"and {tuple(new_pos.shape)}")
-    if limits.shape != (NUM_LIMITS,) or limits.dtype != torch.float32:
-        raise ValueError(f"limits must be a float32 vector of {NUM_LIMITS}; got {limits.dtype} {tuple(limits.shape)}")
-    if out is None:
-        out = torch.empty((E, N, NUM_OUT), dtype=torch.float32, device=heading.device)
-    unicycle_step_kernel(_i32(prev_pos), _i32(new_pos), heading, limits, out)
-    return out
-
-
-def moved_cells(prev_pos: torch.Tensor, actions: torch.Tensor, blocked: torch.Tensor,
-                out: torch.Tensor | None = None) -> torch.Tensor:
-    """The cells after an env step's moves, before any auto-reset, in one launch: prev_pos (E, N, 2)
-    int32 plus the move of `actions` (E, N; 0 up, 1 down, 2 left, 3 right) where `blocked` (E, N,
-    bool/uint8: the step's StepInfo.collided) is 0; a blocked agent stays. Returns out (E, N, 2) int32."""
-    if out is None:
-        out = torch.empty_like(_i32(prev_pos))
-    b = blocked.contiguous()
-    b = b.view(torch.uint8) if b.dtype == torch.bool else b.to(torch.uint8)
-    moved_cells_kernel(_i32(prev_pos), _i32(actions), b, out)
-    return out

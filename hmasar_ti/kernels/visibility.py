@@ -1,4 +1,4 @@
-"""Line of sight and the per-agent view terms of the reward (SPEC 1 Visibility, 3 m_ex and r_s).
+"""Line of sight and the per-agent view terms of the reward (docs/rules.md §World Visibility, 3 m_ex and r_s).
 
 A cell c is visible from a at radius r when |c - a| <= r and every cell strictly
 between them on the rounded line a + round(k * d / L), k = 1..L-1, is free.
@@ -6,7 +6,7 @@ between them on the rounded line a + round(k * d / L), k = 1..L-1, is free.
 import numpy as np
 import taichi as ti
 
-from .common import (F32_2, I8_3, I32_1, I32_2, I32_3, STREAM_VIEW_RADIUS, U8_1, U8_3, UNKNOWN, below,
+from .common import (F32_2, I8_3, I32_1, I32_2, I32_3, STREAM_VIEW_RADIUS, U8_1, U8_3, UNKNOWN, below, copied_in,
                      draw_u32, is_wall_hw, map_of)
 
 # columns of a disc table row: offset, squared distance, number of cells between, then those cells
@@ -131,6 +131,9 @@ def view_terms(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, step: 
     reveals (m_ex) and the sum of (1 - tau / 0.3) over the free cells it sees (r_s), with tau as the
     observation the agent acted on showed it (now - 1)."""
     inv_stale = 1.0 / stale_steps
+    # written for the masked environments only, never read
+    for arr in ti.static((view_r, sight, new_cells, freshness)):
+        copied_in(arr)
     for e, a in view_r:
         if mask[e]:
             view_agent(maps, map_of(episode[e], maps.shape[0]), known, last_seen, episode[e], step[e], agent_pos,

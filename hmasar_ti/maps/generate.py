@@ -19,12 +19,15 @@ alone, so it is the same whatever the number of maps asked for.
 For map_size < 60 the picture shrinks to rows 0..(3*map_size)//4 - 1 and all
 columns, and the room count and free-cell bounds shrink with the lattice area
 (map_size >= 16).
+
+The generator returns plain arrays; `hmasar_ti.maps.generate_maps` checks its arguments
+and wraps them into a MapSet.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["generate_maps", "generate_grid", "FREE_MIN", "FREE_MAX"]
+__all__ = ["generate_walls", "generate_grid", "FREE_MIN", "FREE_MAX"]
 
 UNIT = 4                 # lattice unit in cells
 MARGIN = 2               # wall cells kept on the top/left/right of the picture
@@ -144,21 +147,12 @@ def generate_grid(rng: np.random.Generator, map_size: int = 60) -> tuple[np.ndar
     raise RuntimeError(f"map generator found no map with {lo}..{hi} free cells in {_MAX_ATTEMPTS} attempts")
 
 
-def generate_maps(count: int, seed: int, map_size: int = 60):
-    """`count` procedural maps from `seed` as a MapSet (names generated:SEED:INDEX)."""
-    from .maps import MapError, MapSet
-
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
-        raise MapError(f"generate_maps: count = {count!r}; expected a positive integer")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise MapError(f"generate_maps: seed = {seed!r}; expected a non-negative integer")
-    if isinstance(map_size, bool) or not isinstance(map_size, (int, np.integer)) or map_size < 16:
-        raise MapError(f"generate_maps: map_size = {map_size!r}; the generator needs map_size >= 16")
-    count, seed, map_size = int(count), int(seed), int(map_size)
+def generate_walls(count: int, seed: int, map_size: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """`count` procedural maps from `seed`: walls (count, map_size, map_size) uint8 and start
+    cells (count, 2) int16; count >= 1, seed >= 0 and map_size >= 16 are the caller's to check."""
     walls = np.empty((count, map_size, map_size), dtype=np.uint8)
     start = np.empty((count, 2), dtype=np.int16)
     for i in range(count):
         rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, i])))
         walls[i], start[i] = generate_grid(rng, map_size)
-    return MapSet(walls=walls, start=start, names=[f"generated:{seed}:{i}" for i in range(count)],
-                  source=f"generated:{count}:{seed}")
+    return walls, start

@@ -1,14 +1,15 @@
-"""The fused step (kernels/step.py, compile-time sizes, reset masked on the device) against the separate
-kernels it replaces (SearchEnv(fused=False)), bit for bit, and the compile-time-size observation against
-the generic one."""
+"""SearchEnv.step (kernels/step.py: one launch, compile-time sizes, reset masked on the device) against
+the separate kernels of each rule (reference_step.py), bit for bit, holding finished episodes included,
+and the compile-time-size observation against the generic one."""
 import numpy as np
 import pytest
 import torch
 from conftest import make_cfg, random_maps
+from reference_step import reference_step
 
-from hmasar_ti.env import SearchEnv
-from hmasar_ti.runtime import BoundLaunch
+from hmasar_ti.env import SearchEnv, observation_argument
 from hmasar_ti.kernels import observation
+from hmasar_ti.runtime import BoundLaunch
 
 # every state tensor a step writes, compared exactly after each step
 STATE = ("known", "last_seen", "episode", "step_count", "found", "spawned", "step_limit", "known_free", "agent_pos",
@@ -27,13 +28,13 @@ BASE = ("env.num_agents=3", "env.num_targets=3", "env.max_steps=25", "env.view_r
         "env.target_exclusion_radius=3")
 
 
-def make_env(name, fused, cuda_layout=None):
+def make_env(name, gpu_layout=None, hold=False):
     overrides, size, num_envs, keep_final, history_len = CASES[name]
     cfg = make_cfg(*BASE, f"env.map_size={size}", *overrides)
-    env = SearchEnv(cfg, random_maps(5, size, seed=3), num_envs, seed=11, fused=fused, keep_final_obs=keep_final,
-                    history_len=history_len)
-    if cuda_layout is not None:
-        env._bind_fused(cuda_layout=cuda_layout)
+    env = SearchEnv(cfg, random_maps(5, size, seed=3), num_envs, seed=11, keep_final_obs=keep_final,
+                    history_len=history_len, hold_finished=hold)
+    if gpu_layout is not None:
+        env._bind_step(gpu_layout=gpu_layout)
     env.set_step_limits(8, 25)   # short episodes: many resets
     return env
 
@@ -52,14 +53,14 @@ def assert_same_step(a, b, out_a, out_b, where):
         assert torch.equal(info_a.final_obs[done_a], info_b.final_obs[done_b]), f"{where}: final_obs"
 
 
-def run_pair(name, steps=70, cuda_layout=None):
-    fused, plain = make_env(name, True, cuda_layout), make_env(name, False)
+def run_pair(name, steps=70, gpu_layout=None, hold=False):
+    fused, plain = make_env(name, gpu_layout, hold), make_env(name, hold=hold)
     assert torch.equal(fused.reset(), plain.reset())
     rng = np.random.default_rng(5)
     seen = dict(done=0, repeat=0, found=0, collided=0)
     for t in range(steps):
         actions = torch.as_tensor(rng.integers(0, 4, size=(fused.num_envs, fused.num_agents)))
-        out_f, out_p = fused.step(actions), plain.step(actions)
+        out_f, out_p = fused.step(actions), reference_step(plain, actions)
         assert_same_step(fused, plain, out_f, out_p, f"{name}, step {t}")
         seen["done"] += int(out_f[2].sum())
         seen["repeat"] += int((fused.repeat_term != 0).sum())
@@ -69,7 +70,7 @@ def run_pair(name, steps=70, cuda_layout=None):
 
 
 @pytest.mark.parametrize("name", list(CASES))
-def test_fused_step_equals_the_separate_kernels(name):
+def test_step_equals_the_separate_kernels(name):
     fused, seen = run_pair(name)
     # the comparison only means something where every path ran, resets many times
     assert seen["done"] >= 2 * fused.num_envs and seen["repeat"] > 0 and seen["collided"] > 0, seen
@@ -82,31 +83,58 @@ def test_fused_step_equals_the_separate_kernels(name):
 def test_bound_launch_follows_seed_and_step_limit_changes():
     """The step's arguments are bound once (BoundLaunch), its scalars set at every launch: a new seed
     (as the adapters' set_seed assigns) and new step limits take effect as in the separate kernels."""
-    fused, plain = make_env("beta", True), make_env("beta", False)
+    fused, plain = make_env("beta"), make_env("beta")
     fused.reset(), plain.reset()
     rng = np.random.default_rng(2)
-    for t in range(40):
+    for t in range(50):
         if t == 12:
             for env in (fused, plain):
                 env.seed = 12345
                 env.set_step_limits(3, 6)
+        if t == 40:
+            assert int(fused.step_limit.max()) <= 6   # the new limits were used
+            for env in (fused, plain):
+                env.hold_finished = True
         actions = torch.as_tensor(rng.integers(0, 4, size=(fused.num_envs, fused.num_agents)))
-        assert_same_step(fused, plain, fused.step(actions), plain.step(actions), f"step {t}")
+        assert_same_step(fused, plain, fused.step(actions), reference_step(plain, actions), f"step {t}")
     assert isinstance(fused._launch, BoundLaunch)   # the bound path ran, not the plain call
-    assert int(fused.step_limit.max()) <= 6          # the new limits were used
+    assert bool(fused.done.all())                    # held from step 40 on: every episode over, none restarted
+
+
+@pytest.mark.parametrize("name", ["alpha", "reset-mode, no final obs"])
+def test_held_episodes_stay_as_they_ended(name):
+    """hold_finished: a finished environment keeps its episode index and its state (its step count
+    goes on from where it ended, where a restart would set it to 0); the others run on unchanged."""
+    held, seen = run_pair(name, steps=40, hold=True)
+    assert seen["done"] > 0, seen
+    free = make_env(name)
+    free.reset(), held.reset()
+    rng = np.random.default_rng(5)
+    ended = torch.zeros(held.num_envs, dtype=torch.bool)
+    for _ in range(40):
+        actions = torch.as_tensor(rng.integers(0, 4, size=(held.num_envs, held.num_agents)))
+        before, steps_before = held.episode.clone(), held.step_count.clone()
+        _, _, done_h, _ = held.step(actions)
+        _, _, done_f, _ = free.step(actions)
+        assert torch.equal(held.episode, before)                 # no episode ever restarts
+        assert torch.equal(held.step_count, steps_before + 1)
+        live = ~ended
+        assert torch.equal(done_h[live], done_f[live])           # until it ends, the same world as the free env
+        ended |= done_h
+    assert bool(ended.any()) and int(held.next_episode) == held.num_envs
 
 
 @pytest.mark.parametrize("name", ["beta", "odd size, one agent, long ring"])
-def test_cuda_loop_structure_equals_the_separate_kernels_on_the_cpu(name):
-    fused, seen = run_pair(name, steps=40, cuda_layout=True)
-    assert not fused._fused_static[-2] and fused._fused_static[-1]   # per-rule loops, one thread per obs element
+def test_gpu_loop_structure_equals_the_separate_kernels_on_the_cpu(name):
+    fused, seen = run_pair(name, steps=40, gpu_layout=True)
+    assert not fused._step_static[-2] and fused._step_static[-1]   # per-rule loops, one thread per obs element
     assert seen["done"] > 0 and seen["repeat"] > 0, seen
 
 
-def test_fused_step_reads_nothing_back_to_the_host(monkeypatch):
-    """No `done.any()` decides the reset: the fused step never turns a tensor into a Python value
-    (the CPU-only action range check aside, which is bypassed here), the separate kernels do."""
-    envs = {f: make_env("alpha", f) for f in (True, False)}
+def test_step_reads_nothing_back_to_the_host(monkeypatch):
+    """No `done.any()` decides the reset: the step never turns a tensor into a Python value (the
+    CPU-only action range check aside, which is bypassed here), the separate kernels do."""
+    envs = {f: make_env("alpha") for f in (True, False)}
     for env in envs.values():
         env.reset()
     actions = torch.zeros((6, 3), dtype=torch.int32)
@@ -122,7 +150,7 @@ def test_fused_step_reads_nothing_back_to_the_host(monkeypatch):
         ends += int(envs[True].step(actions)[2].to(torch.int32).sum().numpy())
     assert ends > 0   # resets happened inside those steps
     with pytest.raises(AssertionError, match="host read"):
-        envs[False].step(actions)
+        reference_step(envs[False], actions)
 
 
 @pytest.mark.parametrize("size,agents,ring", [(14, 3, 3), (15, 2, 5), (20, 1, 10), (60, 2, 10)])
@@ -144,8 +172,8 @@ def test_compile_time_observation_equals_the_generic_one(size, agents, ring, cel
     table = torch.zeros(stale + 4)
     observation.value_table(table, stale)
     fixed = torch.full((E, agents, S, S), -7.0)
-    wide = fixed.view(-1).view(torch.int64) if fixed.numel() % 2 == 0 else torch.zeros(1, dtype=torch.int64)
-    observation.build_observation_static(known.view(-1), last_seen.view(-1), table, step, agent_pos, history,
-                                         fixed.view(-1), wide, stale, agents, S, S, ring, cell_threads)
+    observation.build_observation_static(known, last_seen, table, step, agent_pos, history,
+                                         observation_argument(fixed, S, cell_threads), stale, agents, S, S, ring,
+                                         cell_threads)
     assert torch.equal(fixed, generic)
     assert bool((generic == 0.5).any() and (generic == 1.0).any() and (generic == observation.TAU_MAX).any())
