@@ -23,7 +23,7 @@ redone every step; a hysteresis factor keeps an agent on its goal against near t
 """
 import taichi as ti
 
-from .common import FREE, F32_3, I8_3, I32_1, I32_2, I32_3, U8_1
+from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
 # the state columns, steps 1 and 4 and the greedy assignment of step 3 are coordination's (FRONTIER is
 # unused here); this module brings the utility
 from .coordination import (ASSIGNED, GOAL, I64_3, REACHED, STATE_COLUMNS, greedy_assignment,  # noqa: F401
@@ -132,6 +132,7 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
     """actions[e, a] for every agent of the active environments (see the module docstring).
 
     integral: (E, LAYERS * (H+1) * (W+1)) scratch for the summed-area tables."""
+    copied_in(actions)   # written for the active environments only, never read
     height = known.shape[1]
     width = known.shape[2]
     stride = width + 1

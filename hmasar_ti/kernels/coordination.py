@@ -32,7 +32,7 @@ O(N^3 * reached cells) look-ups per environment.
 """
 import taichi as ti
 
-from .common import FREE, I8_3, I32_1, I32_2, I32_3, U8_1
+from .common import FREE, I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
 from .paths import NEIGHBOURS, NO_CELL, bfs_search, first_step, is_frontier
 from .sampling import random_action
 
@@ -233,6 +233,7 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
     """actions[e, a] for every agent of the active environments (see the module docstring).
 
     integral: (E, 2 * (H+1) * (W+1)) scratch for the two summed-area tables (unknown, stale)."""
+    copied_in(actions)   # written for the active environments only, never read
     height = known.shape[1]
     width = known.shape[2]
     stride = width + 1

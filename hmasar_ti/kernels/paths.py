@@ -12,7 +12,7 @@ heuristic give the same lengths; BFS is used because the planners need the whole
 """
 import taichi as ti
 
-from .common import FREE, I32_1, I32_2, I32_3, I32_4, I8_3, NEIGHBOURS, U8_1, U8_2, U8_3
+from .common import FREE, I32_1, I32_2, I32_3, I32_4, I8_3, NEIGHBOURS, U8_1, U8_2, U8_3, copied_in
 from .sampling import random_action
 
 
@@ -161,6 +161,7 @@ def plan_paths(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent
     shortest path to the frontier goal; where none is left, per `fallback`, a uniformly random
     action (FALLBACK_RANDOM) or the path to the stalest cell (FALLBACK_STALEST). A goal equal to
     the agent's own cell also gives a random action. Cells are row * W + col."""
+    copied_in(actions)   # written for the active environments only, never read
     width = known.shape[2]
     height = known.shape[1]
     for e, a in frontier:

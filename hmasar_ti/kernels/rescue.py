@@ -26,7 +26,7 @@ Mode-0 agents keep the action already in `actions` (the wrapped policy's).
 """
 import taichi as ti
 
-from .common import I8_3, I32_1, I32_2, I32_3, I32_4, U8_1, U8_3, map_of
+from .common import I32_1, I32_2, I32_3, I32_4, I8_3, U8_1, U8_3, copied_in, map_of
 from .movement import repeats_at
 from .paths import NEIGHBOURS, NO_CELL, bfs_search, first_step, is_frontier, stalest_reached
 from .sampling import random_action
@@ -85,6 +85,7 @@ def rescue_actions(maps: U8_3, known: I8_3, last_seen: I32_3, step: I32_1, episo
                    repeat_count: ti.i32, window: ti.i32):
     """One step of the rescue algorithm (and, with `hybrid`, the mode switch) for every agent of the
     active environments; writes actions[e, a] where the rescue algorithm acts."""
+    copied_in(actions)   # written for the active environments only, never read
     width = known.shape[2]
     height = known.shape[1]
     for e, a in actions:

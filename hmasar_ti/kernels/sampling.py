@@ -7,7 +7,7 @@ inverse-CDF ("roulette wheel") selection on a uniform number in [0, 1) with 24 r
 """
 import taichi as ti
 
-from .common import F32_3, I32_1, I32_2, STREAM_POLICY_ACTION, STREAM_POLICY_SAMPLE, U8_1, below, draw_u32
+from .common import F32_3, I32_1, I32_2, STREAM_POLICY_ACTION, STREAM_POLICY_SAMPLE, U8_1, below, copied_in, draw_u32
 
 NUM_ACTIONS = 4
 
@@ -27,6 +27,7 @@ def unit_uniform(h: ti.u32) -> ti.f32:
 @ti.kernel
 def random_actions(episode: I32_1, step: I32_1, active: U8_1, actions: I32_2, seed: ti.u32):
     """actions[e, a] = a uniform action in 0..3 for every agent of every active environment."""
+    copied_in(actions)   # written for the active environments only, never read
     for e, a in actions:
         if active[e]:
             actions[e, a] = random_action(seed, episode[e], step[e], a)
@@ -38,6 +39,7 @@ def sample_categorical(probs: F32_3, episode: I32_1, step: I32_1, active: U8_1, 
 
     The uniform number is scaled by the row's total, and float round-off that leaves it past the
     last partial sum picks the last action of positive probability. A row of zeros gives action 0."""
+    copied_in(actions)   # written for the active environments only, never read
     for e, a in actions:
         if active[e]:
             total = 0.0

@@ -84,13 +84,15 @@ def episode_end(found: ti.template(), step: ti.template(), step_limit: ti.templa
 
 @ti.func
 def restart(maps: ti.template(), map_start: ti.template(), free_count: ti.template(), radius_choices: ti.template(),
-            disc: ti.template(), known: ti.template(), last_seen: ti.template(), episode: ti.template(), step: ti.template(), found: ti.template(),
-            spawned: ti.template(), step_limit: ti.template(), known_free: ti.template(), agent_pos: ti.template(),
-            history: ti.template(), target_pos: ti.template(), view_r: ti.template(), sight: ti.template(),
+            disc: ti.template(), known: ti.template(), last_seen: ti.template(), episode: ti.template(),
+            step: ti.template(), found: ti.template(), spawned: ti.template(), step_limit: ti.template(),
+            known_free: ti.template(), agent_pos: ti.template(), history: ti.template(), target_pos: ti.template(),
+            view_r: ti.template(), sight: ti.template(),
             new_cells: ti.template(), freshness: ti.template(), final_obs: ti.template(), e: ti.i32, seed: ti.u32,
             start_radius: ti.f32, exclusion_radius: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
             restart_finished: ti.i32, num_agents: ti.template(), num_targets: ti.template(), height: ti.template(),
-            width: ti.template(), ring: ti.template(), num_disc: ti.template(), alpha: ti.template(), keep_final: ti.template()):
+            width: ti.template(), ring: ti.template(), num_disc: ti.template(), alpha: ti.template(),
+            keep_final: ti.template()):
     """The finished environment e: its final observation, then (unless held) SearchEnv._start, episode[e]
     being the new one."""
     if ti.static(keep_final):
@@ -211,10 +213,10 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
     # CPU in the same thread as its environment's restart, on a GPU one thread per element afterwards
     for e in range(step.shape[0]):
         if flags[0, e]:
-            restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, episode, step, found, spawned, step_limit, known_free, agent_pos, history, target_pos, view_r,
-                    sight, new_cells, freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo,
-                    limit_hi, inv_stale, restart_finished, num_agents, num_targets, height, width, ring, num_disc,
-                    alpha, keep_final)
+            restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, episode, step, found,
+                    spawned, step_limit, known_free, agent_pos, history, target_pos, view_r, sight, new_cells,
+                    freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo, limit_hi, inv_stale,
+                    restart_finished, num_agents, num_targets, height, width, ring, num_disc, alpha, keep_final)
         if ti.static(per_env):
             write_env_observation(obs, known, last_seen, value_table, step, agent_pos, history, e, stale_steps,
                                   inv_stale, num_agents, height, width, ring)
