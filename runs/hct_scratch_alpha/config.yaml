@@ -65,6 +65,7 @@ algo:
   teacher_floor: 0.0
   imitation_target: path
   imitation_epochs: 2
+  imitation_augment: none
   imitation_buffer: 0
   probe_envs: 8
   value_epochs: 2
