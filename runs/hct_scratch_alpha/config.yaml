@@ -1,4 +1,5 @@
 device: auto
+fast_math: true
 seed: 0
 env:
   map_size: 60
