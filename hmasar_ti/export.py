@@ -157,6 +157,16 @@ def episode_map(maps, index: int, map_size: int) -> np.ndarray:
     return grid
 
 
+def recorded_cells(result, count: int, what: str):
+    """(cells (count, T + 1, N, 2) numpy, file tag) of episodes 0..count-1 of an evaluation run that
+    recorded them (`result.positions`); a RuntimeError naming `what` where it holds fewer."""
+    if result.positions is None or result.positions.shape[0] < count:
+        raise RuntimeError(f"{what} of {count} episodes: the run recorded the cells of "
+                           f"{0 if result.positions is None else result.positions.shape[0]}")
+    tag = f"{result.policy}_{result.scenario}_{result.agents}a".replace("+", "-")
+    return result.positions[:count].cpu().numpy(), tag
+
+
 def export_episodes(run_cfg, maps, result, count: int, out_dir: Path, profile: RobotProfile,
                     timing: str = "period") -> list[Path]:
     """Write the trajectories, map and metadata of episodes 0..count-1 of `result` (which must hold
@@ -165,14 +175,10 @@ def export_episodes(run_cfg, maps, result, count: int, out_dir: Path, profile: R
     count = min(int(count), result.episodes)
     if count <= 0:
         return []
-    if result.positions is None or result.positions.shape[0] < count:
-        raise RuntimeError(f"export of {count} episodes: the run recorded the cells of "
-                           f"{0 if result.positions is None else result.positions.shape[0]}")
+    cells, tag = recorded_cells(result, count, "export")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     size = int(run_cfg.env.map_size)
-    cells = result.positions[:count].cpu().numpy()
-    tag = f"{result.policy}_{result.scenario}_{result.agents}a".replace("+", "-")
     written = []
     for i in range(count):
         steps = int(result.steps[i])

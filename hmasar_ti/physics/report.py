@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write, atomic_write_text
-from ..export import INITIAL_HEADING, episode_map, trajectory_rows
+from ..export import INITIAL_HEADING, episode_map, recorded_cells, trajectory_rows
 from ..robot import RobotProfile
 from .replay import REACH_TOL_M, REACH_TOL_RAD, Plan, simulate
 from .tracker import Gains, check_ramp
@@ -130,14 +130,10 @@ def physics_run(run_cfg, maps, result, count: int, profile: RobotProfile, out_di
     check_engine(engine)
     check_ramp(ramp)
     count = min(int(count), result.episodes)
-    if result.positions is None or result.positions.shape[0] < count:
-        raise RuntimeError(f"physics replay of {count} episodes: the run recorded the cells of "
-                           f"{0 if result.positions is None else result.positions.shape[0]}")
+    cells, tag = recorded_cells(result, count, "physics replay")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     size = int(run_cfg.env.map_size)
-    cells = result.positions[:count].cpu().numpy()
-    tag = f"{result.policy}_{result.scenario}_{result.agents}a".replace("+", "-")
     episodes = []
     for i in range(count):
         path = cells[i, :int(result.steps[i]) + 1]
