@@ -241,9 +241,9 @@ class SearchEnv:
         cfg = self.cfg.env
         episode_kernels.start_episodes(self.maps, self.map_start, self.free_count, self.known, self.last_seen,
                                        self.episode, self.step_count, self.found, self.spawned, self.step_limit,
-                                       self.known_free, self.agent_pos, self.history, self.target_pos, mask,
-                                       self.seed, float(cfg.start_radius), cfg.target_exclusion_radius,
-                                       int(self.alpha), self.limit_lo, self.limit_hi)
+                                       self.known_free, self.agent_pos, self.history, self.target_pos,
+                                       self.bfs_queue, mask, self.seed, float(cfg.start_radius),
+                                       cfg.target_exclusion_radius, bool(self.alpha), self.limit_lo, self.limit_hi)
         self._view(mask)
 
     def _view(self, mask: torch.Tensor) -> None:

@@ -6,7 +6,9 @@ on the other backend as a script in a subprocess:
     python tests/backend_rollout.py --device vulkan --case beta:3 --case alpha:2:off --fast-math off --out rollout.npz
 
 which saves the arrays of `rollout` (obs, reward, done, final_obs and episode stats of every step) of
-each case (scenario:agents[:gpu layout on|off|default]) under keys `<case index>__<name>`.
+each case (scenario:agents[:gpu layout on|off|default[:rules small|paper]]) under keys `<case index>__<name>`.
+Rules `small` (the default) are short episodes with 3 targets on --size maps; `paper` are the
+configs' own rules (6 targets, exclusion radius 5) on 60 x 60 maps.
 """
 from __future__ import annotations
 
@@ -20,13 +22,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+# the small rules: few targets and short episodes on small maps, so that many environments restart
 BASE = ("env.num_targets=3", "env.max_steps=25", "env.view_radius=[2, 3, 4]", "env.stale_steps=7",
         "env.target_exclusion_radius=3")
 
 
 def rollout(device: str, scenario: str, agents: int, envs: int = 4, steps: int = 40, size: int = 14,
             collision: str = "forbid", gpu_layout: bool | None = None, seed: int = 11,
-            fast_math: bool = True) -> dict:
+            fast_math: bool = True, rules: str = "small") -> dict:
     """Arrays (steps, ...) of what SearchEnv.step returned at each step of a random-action rollout,
     short episodes (step limits 8..25) so that many environments finish and restart."""
     import torch
@@ -35,7 +38,9 @@ def rollout(device: str, scenario: str, agents: int, envs: int = 4, steps: int =
     from hmasar_ti import load_config
     from hmasar_ti.env import SearchEnv
 
-    cfg = load_config(None, [f"device={device}", *BASE, f"env.map_size={size}", f"env.num_agents={agents}",
+    base = BASE if rules == "small" else ()
+    size = size if rules == "small" else 60
+    cfg = load_config(None, [f"device={device}", *base, f"env.map_size={size}", f"env.num_agents={agents}",
                              f"env.scenario={scenario}", f"env.collision={collision}", f"fast_math={fast_math}"])
     env = SearchEnv(cfg, random_maps(5, size, seed=3), envs, seed=seed)
     if gpu_layout is not None:
@@ -45,6 +50,7 @@ def rollout(device: str, scenario: str, agents: int, envs: int = 4, steps: int =
                            "success", "truncated", "collided", "known", "last_seen", "agent_pos", "target_pos", "repeat_term",
                            "new_cells", "freshness", "found_by", "repeating", "view_r")}
     out["first_obs"] = env.reset().numpy().copy()
+    out["start_targets"] = env.target_pos.numpy().copy()
     rng = np.random.default_rng(seed)
     for _ in range(steps):
         actions = torch.as_tensor(rng.integers(0, 4, size=(envs, agents)), dtype=torch.int32)
@@ -72,20 +78,28 @@ def rollout(device: str, scenario: str, agents: int, envs: int = 4, steps: int =
 LAYOUTS = {"default": None, "on": True, "off": False}
 
 
-def parse_case(text: str) -> tuple[str, int, bool | None]:
+RULES = ("small", "paper")
+
+
+def parse_case(text: str) -> tuple[str, int, bool | None, str]:
     parts = text.split(":")
-    if len(parts) not in (2, 3) or parts[0] not in ("alpha", "beta") or not parts[1].isdigit():
-        raise SystemExit(f"error: --case {text!r}: expected SCENARIO:AGENTS[:LAYOUT], e.g. beta:3 or alpha:2:off")
-    layout = parts[2] if len(parts) == 3 else "default"
+    if len(parts) not in (2, 3, 4) or parts[0] not in ("alpha", "beta") or not parts[1].isdigit():
+        raise SystemExit(f"error: --case {text!r}: expected SCENARIO:AGENTS[:LAYOUT[:RULES]], e.g. beta:3 or "
+                         "alpha:2:off or alpha:2:default:paper")
+    layout = parts[2] if len(parts) >= 3 else "default"
+    rules = parts[3] if len(parts) == 4 else "small"
     if layout not in LAYOUTS:
         raise SystemExit(f"error: --case {text!r}: layout must be one of {', '.join(LAYOUTS)}")
-    return parts[0], int(parts[1]), LAYOUTS[layout]
+    if rules not in RULES:
+        raise SystemExit(f"error: --case {text!r}: rules must be one of {', '.join(RULES)}")
+    return parts[0], int(parts[1]), LAYOUTS[layout], rules
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", required=True)
-    parser.add_argument("--case", action="append", required=True, help="SCENARIO:AGENTS[:LAYOUT], repeatable")
+    parser.add_argument("--case", action="append", required=True,
+                        help="SCENARIO:AGENTS[:LAYOUT[:RULES]], repeatable")
     parser.add_argument("--envs", type=int, default=4)
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument("--size", type=int, default=14)
@@ -94,9 +108,9 @@ def main() -> None:
     args = parser.parse_args()
     arrays = {}
     for i, text in enumerate(args.case):
-        scenario, agents, layout = parse_case(text)
+        scenario, agents, layout, rules = parse_case(text)
         out = rollout(args.device, scenario, agents, args.envs, args.steps, args.size, gpu_layout=layout,
-                      fast_math=args.fast_math == "on")
+                      fast_math=args.fast_math == "on", rules=rules)
         arrays.update({f"{i}__{k}": v for k, v in out.items()})
     np.savez(args.out, **arrays)
 

@@ -38,9 +38,14 @@ def random_maps(count: int, size: int, seed: int, wall_share: float = 0.25) -> S
     return mapset(*out)
 
 
+# the Taichi backend of the tests that build their config with make_cfg: cpu, or vulkan where
+# tests/test_vulkan.py runs the rule tests again in a process of their own (one arch per process)
+TEST_DEVICE = os.environ.get("HMASAR_TEST_DEVICE", "cpu")
+
+
 def make_cfg(*overrides: str):
     from hmasar_ti import load_config
-    return load_config(None, ["device=cpu", *overrides])
+    return load_config(None, [f"device={TEST_DEVICE}", *overrides])
 
 
 def place_agents(env, e: int, cells) -> None:
@@ -88,3 +93,10 @@ def vulkan():
     if reason:
         pytest.skip(reason)
     return "vulkan"
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Where the rule tests run on another backend, say which arch Taichi ran on (tests/test_vulkan.py checks)."""
+    if TEST_DEVICE != "cpu" and "taichi" in sys.modules:
+        import taichi as ti
+        print(f"\nHMASAR_TEST_ARCH {ti.lang.impl.current_cfg().arch.name}")

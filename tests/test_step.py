@@ -97,7 +97,8 @@ def test_bound_launch_follows_seed_and_step_limit_changes():
                 env.hold_finished = True
         actions = torch.as_tensor(rng.integers(0, 4, size=(fused.num_envs, fused.num_agents)))
         assert_same_step(fused, plain, fused.step(actions), reference_step(plain, actions), f"step {t}")
-    assert isinstance(fused._launch, BoundLaunch)   # the bound path ran, not the plain call
+    if fused.taichi_arch == "cpu":                   # (other backends take the plain call by design)
+        assert isinstance(fused._launch, BoundLaunch)   # the bound path ran, not the plain call
     assert bool(fused.done.all())                    # held from step 40 on: every episode over, none restarted
 
 

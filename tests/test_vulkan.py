@@ -16,18 +16,21 @@ import pytest
 from backend_rollout import ROOT
 
 STEPS = 30
-# (scenario, agents, layout): the GPU loop structure (Vulkan's default) for both scenarios and 2-5
-# agents, and the CPU loop structure on Vulkan, so that no construct hides behind the default
-CASES = [("alpha", 2, "default"), ("beta", 2, "default"), ("alpha", 3, "default"), ("beta", 3, "default"),
-         ("alpha", 4, "default"), ("beta", 4, "default"), ("alpha", 5, "default"), ("beta", 5, "default"),
-         ("beta", 3, "off")]
+# (scenario, agents, layout, rules): the GPU loop structure (Vulkan's default) for both scenarios
+# and 2-5 agents, and the CPU loop structure on Vulkan, so that no construct hides behind the
+# default, on small maps; and the configs' own rules on 60 x 60 maps, where a thread that scans the
+# whole map many times would exceed what a GPU thread may loop (docs/gpu.md)
+CASES = [("alpha", 2, "default", "small"), ("beta", 2, "default", "small"), ("alpha", 3, "default", "small"),
+         ("beta", 3, "default", "small"), ("alpha", 4, "default", "small"), ("beta", 4, "default", "small"),
+         ("alpha", 5, "default", "small"), ("beta", 5, "default", "small"), ("beta", 3, "off", "small"),
+         ("alpha", 2, "default", "paper"), ("alpha", 5, "default", "paper"), ("beta", 5, "default", "paper")]
 
 
 def run_rollouts(device: str, path) -> dict:
     args = [sys.executable, str(ROOT / "tests" / "backend_rollout.py"), "--device", device, "--out", str(path),
             "--steps", str(STEPS), "--fast-math", "off"]
-    for scenario, agents, layout in CASES:
-        args += ["--case", f"{scenario}:{agents}:{layout}"]
+    for scenario, agents, layout, rules in CASES:
+        args += ["--case", f"{scenario}:{agents}:{layout}:{rules}"]
     run = subprocess.run(args, capture_output=True, text=True, timeout=1800)
     assert run.returncode == 0, run.stderr[-3000:]
     if device == "vulkan":
@@ -50,13 +53,15 @@ def case_arrays(arrays: dict, index: int) -> dict:
     return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
-@pytest.mark.parametrize("index", range(len(CASES)), ids=[f"{s}-{a}-{lay}" for s, a, lay in CASES])
+@pytest.mark.parametrize("index", range(len(CASES)), ids=[f"{s}-{a}-{lay}-{r}" for s, a, lay, r in CASES])
 def test_vulkan_rollout_equals_the_cpu_backend(rollouts, index):
     """Observations, rewards, episode ends, final observations and the state, every step."""
     cpu, gpu = (case_arrays(r, index) for r in rollouts)
     assert str(cpu["taichi_arch"]) == "cpu" and str(gpu["taichi_arch"]) == "vulkan"
     assert bool(gpu["gpu_layout"]) == (CASES[index][2] == "default") and not bool(cpu["gpu_layout"])
     assert cpu["done"].sum() > 0 and cpu["repeating"].sum() > 0   # restarts and repeat terms happened
+    if CASES[index][0] == "alpha":
+        assert (cpu["start_targets"] >= 0).all()   # alpha places every target at the start
     for key, value in cpu.items():
         if key in ("taichi_arch", "gpu_layout"):
             continue
@@ -90,3 +95,63 @@ def test_fast_math_cannot_change_in_a_running_process():
     init_taichi("cpu")
     with pytest.raises(DeviceError, match="fast_math=True in this process; cannot switch to fast_math=False"):
         init_taichi("cpu", fast_math=False)
+
+
+# the rule tests, the reference trajectories, the fused step against the per-rule reference, and
+# the batch-size independence of evaluation, run again with every make_cfg config on Vulkan
+RULE_TESTS = ["tests/test_env_rules.py", "tests/test_env_reference.py",
+              "tests/test_step.py::test_step_equals_the_separate_kernels",
+              "tests/test_step.py::test_held_episodes_stay_as_they_ended",
+              "tests/test_evaluation.py::test_results_do_not_depend_on_the_batch_size"]
+
+
+def test_rule_tests_pass_on_vulkan():
+    from conftest import taichi_backend
+    reason = taichi_backend("vulkan")
+    if reason:
+        pytest.skip(reason)
+    import os
+    env = {**os.environ, "HMASAR_TEST_DEVICE": "vulkan"}
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *RULE_TESTS],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    assert "HMASAR_TEST_ARCH vulkan" in run.stdout   # they ran on Vulkan, not the CPU
+    assert " passed" in run.stdout and " failed" not in run.stdout
+
+
+LOOP_PROBE = """
+import taichi as ti, torch
+ti.init(arch=ti.vulkan, offline_cache=False, log_level=ti.TRACE)   # TRACE names the device on stderr
+@ti.kernel
+def count(out: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32, m: ti.i32):
+    for e in range(out.shape[0]):
+        s = 0
+        for i in range(n):
+            for j in range(m):
+                s += 1
+        out[e] = s
+out = torch.zeros(4, dtype=torch.int32)
+count(out, 1, 100000)
+flat = int(out[0])
+count(out, 400, 250)
+print("LOOPS", flat, int(out[0]))
+"""
+
+
+def test_the_software_device_stops_long_loops(tmp_path):
+    """What docs/gpu.md says of lavapipe: an invocation stops after 65,535 loop iterations, all its
+    loops together (a real GPU runs all 100,000)."""
+    from conftest import taichi_backend
+    reason = taichi_backend("vulkan")
+    if reason:
+        pytest.skip(reason)
+    probe = tmp_path / "loop_probe.py"   # Taichi compiles kernels from their source file
+    probe.write_text(LOOP_PROBE)
+    run = subprocess.run([sys.executable, str(probe)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    flat, nested = (int(v) for v in run.stdout.split("LOOPS")[1].split())
+    if 'Vulkan Device "llvmpipe' in run.stderr:   # Mesa's lavapipe
+        # the nested loops stop near the same count: the outer loop's iterations count as well
+        assert flat == 65535 and 60_000 <= nested <= 65535, (flat, nested)
+    else:
+        assert flat == 100000 and nested == 100000, (flat, nested)

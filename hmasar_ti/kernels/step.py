@@ -16,7 +16,7 @@ no new episode index, no restart, its observation that of the ended episode.
 import taichi as ti
 
 from .common import F32_2, I8_3, I32_1, I32_2, I32_3, I32_4, U8_2, U8_3, copied_in, map_of
-from .episode import start_env
+from .episode import place_alpha_targets, place_alpha_targets_env, start_env
 from .movement import move_env
 from .observation import F32_FLAT, write_env_observation, write_marks_n, write_observation, write_row
 from .paths import repeat_term_of
@@ -89,7 +89,7 @@ def restart(maps: ti.template(), map_start: ti.template(), free_count: ti.templa
             known_free: ti.template(), agent_pos: ti.template(), history: ti.template(), target_pos: ti.template(),
             view_r: ti.template(), sight: ti.template(),
             new_cells: ti.template(), freshness: ti.template(), final_obs: ti.template(), e: ti.i32, seed: ti.u32,
-            start_radius: ti.f32, exclusion_radius: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
+            start_radius: ti.f32, limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
             restart_finished: ti.i32, num_agents: ti.template(), num_targets: ti.template(), height: ti.template(),
             width: ti.template(), ring: ti.template(), num_disc: ti.template(), alpha: ti.template(),
             keep_final: ti.template()):
@@ -102,7 +102,7 @@ def restart(maps: ti.template(), map_start: ti.template(), free_count: ti.templa
     if restart_finished:
         restart_env(maps, map_start, free_count, radius_choices, disc, known, last_seen, episode, step, found, spawned,
                     step_limit, known_free, agent_pos, history, target_pos, view_r, sight, new_cells, freshness, e,
-                    seed, start_radius, exclusion_radius, limit_lo, limit_hi, inv_stale, num_agents, num_targets,
+                    seed, start_radius, limit_lo, limit_hi, inv_stale, num_agents, num_targets,
                     height, width, num_disc, alpha)
 
 
@@ -113,13 +113,13 @@ def restart_env(maps: ti.template(), map_start: ti.template(), free_count: ti.te
                 step_limit: ti.template(), known_free: ti.template(), agent_pos: ti.template(),
                 history: ti.template(), target_pos: ti.template(), view_r: ti.template(), sight: ti.template(),
                 new_cells: ti.template(), freshness: ti.template(), e: ti.i32, seed: ti.u32, start_radius: ti.f32,
-                exclusion_radius: ti.i32, limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
+                limit_lo: ti.i32, limit_hi: ti.i32, inv_stale: ti.f32,
                 num_agents: ti.template(), num_targets: ti.template(), height: ti.template(), width: ti.template(),
                 num_disc: ti.template(), alpha: ti.template()):
     """SearchEnv._start for environment e, whose episode[e] is the new episode."""
     start_env(maps, map_start, free_count, known, last_seen, episode, step, found, spawned, step_limit, known_free,
-              agent_pos, history, target_pos, e, seed, start_radius, exclusion_radius, ti.static(1 if alpha else 0),
-              limit_lo, limit_hi, num_targets, height, width)
+              agent_pos, history, target_pos, e, seed, start_radius, ti.static(1 if alpha else 0), limit_lo, limit_hi,
+              num_targets, height, width)
     m = map_of(episode[e], maps.shape[0])
     view_env(maps, m, known, last_seen, episode, step, agent_pos, radius_choices, view_r, sight, new_cells, freshness,
              e, seed, inv_stale, num_agents, disc, num_disc, height, width)
@@ -215,11 +215,18 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
         if flags[0, e]:
             restart(maps, map_start, free_count, radius_choices, disc, known, last_seen, episode, step, found,
                     spawned, step_limit, known_free, agent_pos, history, target_pos, view_r, sight, new_cells,
-                    freshness, final_obs, e, seed, start_radius, exclusion_radius, limit_lo, limit_hi, inv_stale,
+                    freshness, final_obs, e, seed, start_radius, limit_lo, limit_hi, inv_stale,
                     restart_finished, num_agents, num_targets, height, width, ring, num_disc, alpha, keep_final)
+            if ti.static(alpha and per_env):
+                if restart_finished:
+                    place_alpha_targets_env(maps, episode, agent_pos, target_pos, queue, e, seed, exclusion_radius)
         if ti.static(per_env):
             write_env_observation(obs, known, last_seen, value_table, step, agent_pos, history, e, stale_steps,
                                   inv_stale, num_agents, height, width, ring)
+    if ti.static(alpha and not per_env):
+        # the restarted environments' targets; the observation does not show them, so it may come before
+        place_alpha_targets(maps, episode, agent_pos, target_pos, queue, flags, restart_finished, seed,
+                            exclusion_radius)
     if ti.static(not per_env):
         write_observation(obs, known, last_seen, value_table, step, agent_pos, history, stale_steps, inv_stale,
                           num_agents, height, width, ring, cell_threads)

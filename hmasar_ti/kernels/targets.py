@@ -48,27 +48,59 @@ def hidden_from_starts(maps: ti.template(), m: ti.i32, agent_pos: ti.template(),
 
 
 @ti.func
-def place_targets_alpha(maps: ti.template(), agent_pos: ti.template(), target_pos: ti.template(), e: ti.i32,
-                        episode: ti.i32, seed: ti.u32, exclusion_radius: ti.i32):
+def alpha_row_count(maps: ti.template(), agent_pos: ti.template(), row_counts: ti.template(), e: ti.i32, r: ti.i32,
+                    episode: ti.i32, exclusion_radius: ti.i32):
     """Scenario alpha: targets start independently and uniformly on free cells not visible at
-    `exclusion_radius` from any agent's start cell (all free cells if no such cell exists)."""
+    `exclusion_radius` from any agent's start cell (all free cells if no such cell exists).
+
+    First pass: row_counts[e, 0, r] = the eligible cells of row r, one thread per (environment,
+    row), so that no thread scans the whole map once per target: a GPU thread's loops stay short
+    (Mesa's software Vulkan device stops a shader invocation after 65,535 loop iterations in all)."""
     m = map_of(episode, maps.shape[0])
-    eligible = 0
-    for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
+    count = 0
+    for c in range(maps.shape[2]):
         if maps[m, r, c] == 0 and hidden_from_starts(maps, m, agent_pos, e, r, c, exclusion_radius):
-            eligible += 1
+            count += 1
+    row_counts[e, 0, r] = count
+
+
+@ti.func
+def place_target_alpha(maps: ti.template(), agent_pos: ti.template(), target_pos: ti.template(),
+                       row_counts: ti.template(), e: ti.i32, k: ti.i32, episode: ti.i32, seed: ti.u32,
+                       exclusion_radius: ti.i32):
+    """Scenario alpha, second pass: target k starts on a cell drawn uniformly among those the first
+    pass counted (among all free cells where it counted none), the pick-th in row-major order: the
+    row from the counts, then the cell within it."""
+    m = map_of(episode, maps.shape[0])
+    height = maps.shape[1]
+    width = maps.shape[2]
+    eligible = 0
+    for r in range(height):
+        eligible += row_counts[e, 0, r]
     use_all = eligible == 0
     if use_all:
-        for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
-            if maps[m, r, c] == 0:
-                eligible += 1
-    for k in range(target_pos.shape[1]):
-        pick = below(draw_u32(seed, episode, 0, STREAM_TARGET_PLACE, k, 0), eligible)
+        for r, c in ti.ndrange(height, width):
+            eligible += 1 - ti.cast(maps[m, r, c], ti.i32)
+    pick = below(draw_u32(seed, episode, 0, STREAM_TARGET_PLACE, k, 0), eligible)
+    if use_all:
         seen = 0
-        for r, c in ti.ndrange(maps.shape[1], maps.shape[2]):
-            if maps[m, r, c] == 0 and (use_all or hidden_from_starts(maps, m, agent_pos, e, r, c, exclusion_radius)):
+        for r, c in ti.ndrange(height, width):
+            if maps[m, r, c] == 0:
                 if seen == pick:
                     target_pos[e, k, 0] = r
+                    target_pos[e, k, 1] = c
+                seen += 1
+    else:
+        row = 0
+        before = 0
+        while before + row_counts[e, 0, row] <= pick:
+            before += row_counts[e, 0, row]
+            row += 1
+        seen = before
+        for c in range(width):
+            if maps[m, row, c] == 0 and hidden_from_starts(maps, m, agent_pos, e, row, c, exclusion_radius):
+                if seen == pick:
+                    target_pos[e, k, 0] = row
                     target_pos[e, k, 1] = c
                 seen += 1
 
