@@ -28,7 +28,7 @@ from test_trainer import room_maps, small_cfg, success_rate  # noqa: E402  (the 
 from hmasar_ti.policies import load_learned, make_policy  # noqa: E402
 from hmasar_ti.trainer import Trainer  # noqa: E402
 
-BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0", "algo.critic_input=agent",
+BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.micro_batch=0", "algo.critic_input=agent",
           "curriculum.window=0", "train.tune_allocator=false"]
 SETTINGS = {"before": BEFORE, "defaults": [], "agent_critic": ["algo.critic_input=agent"]}
 

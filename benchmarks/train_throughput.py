@@ -36,11 +36,11 @@ sys.path.insert(0, str(ROOT))
 
 from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
-BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0", "algo.critic_input=agent",
+BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.micro_batch=0", "algo.critic_input=agent",
           "train.tune_allocator=false", "algo.batched_act=loop"]
 SETTINGS = {
     "fp32-before": BEFORE,
-    "bf16-only": ["train.precision=bf16", "algo.minibatch_size=0", "algo.num_minibatches=1", "algo.micro_batch=0",
+    "bf16-only": ["train.precision=bf16", "algo.minibatch_size=0", "algo.micro_batch=0",
                   "algo.critic_input=agent", "train.tune_allocator=true", "algo.batched_act=loop"],
     "defaults": [],
     "defaults-agent": ["algo.critic_input=agent"],

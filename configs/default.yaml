@@ -49,8 +49,7 @@ algo:
   critic_lr: 5.0e-4       # Adam learning rate of the critic
   adam_eps: 1.0e-5        # Adam epsilon
   ppo_epochs: 5           # passes over the rollout per agent update
-  num_minibatches: 1      # minibatches per pass (1 = the whole rollout at once); used only when minibatch_size is 0
-  minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = num_minibatches equal parts. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes
+  minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = the whole rollout at once. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes
   micro_batch: 512        # samples per forward/backward pass: a minibatch's gradient is accumulated over chunks of this size (same maths, activations in cache), and every no-grad pass runs in such chunks; 0 = the whole minibatch. 512: fastest per sample in bf16 on the 2-core dev box
   critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
   batched_act: auto       # stacked: the N actors act in one grouped pass (network.stacked_logits) | loop: N calls | auto: stacked on CUDA, loop on the CPU, where the grouped pass measured slower
@@ -64,9 +63,7 @@ algo:
   value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
   team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
   finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (no less than the exploration reward a finished episode forgoes; docs/departures.md); 0 = the reward alone
-  kickstart_coef: 0.0     # not in the paper: hct, happo, happo_nc, mappo: weight lambda_0 of kickstarting (Schmitt et al. 2018), a term lambda_k x (-log pi(the teacher's target moves | o)) in every actor's loss, the teacher (algo.teacher, algo.imitation_target) labelling each rollout state; 0 = the paper's loss alone (docs/departures.md)
-  kickstart_decay: 0      # iterations over which lambda_k falls linearly from kickstart_coef to 0; 0 = constant
-  # imitate (DAgger warm start, hmasar_ti/algorithms/imitate.py); teacher and imitation_target also kickstarting's
+  # imitate (DAgger warm start, hmasar_ti/algorithms/imitate.py)
   teacher: coordinated    # the planner imitated (any registered planner name)
   teacher_decay: 20       # iterations over which the teacher's share of the acting decays linearly from 1 to teacher_floor
   teacher_floor: 0.0      # the teacher's share once the decay is over
@@ -143,7 +140,7 @@ hybrid:                   # the hybrid decision mechanism (docs/rules.md §Plann
   repeat_count: 3         # an agent whose cell occurs this many times ...
   window: 10              # ... among its last this-many positions hands over to the rescue algorithm
 
-planner:                  # the classical planners of hmasar_ti/policies.py
+planner:                  # the classical planners of hmasar_ti/policies/
   rescue_replan: others   # rescue: others = re-plan when another agent's view makes the goal known / refreshes it (docs/rules.md §Planners) | any = any view, the agent's own too
   gain_radius: 4          # coordinated: Chebyshev radius of the window whose value is a goal's information gain
   stale_weight: 0.0       # coordinated: value of a fully stale known free cell relative to an unknown frontier-side cell while frontiers remain (0 = frontiers first; 1 once no frontier is left)
@@ -158,3 +155,21 @@ planner:                  # the classical planners of hmasar_ti/policies.py
   belief_explore: 0.03    # belief: expected targets credited per unknown frontier-side cell in a frontier goal's window (drives exploration while no target exists)
   belief_hysteresis: 0.2  # belief: utility factor 1 + this for an agent's previous goal (against dithering)
   belief_rank_cost: 0.0   # belief: utility factor lost per teammate nearer (by path) to the goal (MinPos-style split)
+  lookahead_k: 4          # belief_lookahead: goals of largest utility per agent that the rollout re-scores (1..8; 1 = belief)
+  lookahead_steps: 16     # belief_lookahead: steps of the rollout along each candidate's path (0 = belief)
+
+ros:                      # the live ROS team and its MuJoCo simulator node (python -m hmasar_ti.ros, docs/ros-team.md)
+  control_hz: 20.0        # odometry samples and velocity commands per simulated second; the simulator node steps in lockstep with the team's commands
+  reach_tolerance_m: 0.05 # a robot has reached its next cell when its base is this close to the cell's centre
+  late_wait_s: 3.0        # the late-robot rule: when a decision period (robot.step_period_s) ends with a robot short of its cell, the team waits up to this many simulated seconds, then snaps it to the cell it stands on
+  detections_topic: detections  # /<robot>/<this>: geometry_msgs/PoseArray of the targets that robot found (map frame)
+  known_map_topic: /team/known_map  # the team's known map, nav_msgs/OccupancyGrid (-1 unknown, 0 free, 100 wall), at every decision
+  step_topic: /team/step  # std_msgs/UInt32: the team's decision count, at every decision
+  master_timeout_s: 5.0   # wall seconds to reach the ROS master of ROS_MASTER_URI before the error
+  map_timeout_s: 30.0     # wall seconds the team waits for /map before the error (it logs the wait every 5 s)
+  odom_timeout_s: 30.0    # wall seconds the team waits for every robot's first odometry before the error naming the silent ones
+  startup_timeout_s: 300.0  # wall seconds the simulator node waits for the team's first velocity commands (loading a policy and compiling its kernels takes a while)
+  command_timeout_s: 10.0 # wall seconds a control tick of the simulator waits for every robot's command: a robot that misses it keeps its last one (logged); none answering ends the run with an error
+  wheel_ramp: gazebo      # the simulator's wheel ramp (physics/tracker.py): gazebo = the TurtleBot3 Gazebo plugin (1 m/s^2 at 30 Hz) | profile | none
+  trajectory_hz: 10.0     # samples per simulated second of each robot's trajectory in the closed-loop result
+  torch_threads: 1        # torch threads of the team node (a learned policy's forward pass); 0 = torch's default

@@ -20,7 +20,7 @@ algo:
   critic_lr: 5.0e-4
   adam_eps: 1.0e-5
   ppo_epochs: 5
-  num_minibatches: 1      # one gradient step per epoch over the whole rollout (HARL's), in micro-batches of 512
+  minibatch_size: 0       # one gradient step per epoch over the whole rollout (HARL's), in micro-batches of 512
   critic_input: team      # one V(s) per environment on the team reward; faster per step than `agent` (docs/performance.md)
   normalize_advantages: true
   team_reward: false

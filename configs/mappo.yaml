@@ -19,7 +19,7 @@ algo:
   critic_lr: 5.0e-4
   adam_eps: 1.0e-5
   ppo_epochs: 5
-  num_minibatches: 1
+  minibatch_size: 0
   normalize_advantages: true
   team_reward: false
   rollout_steps: 32

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from .atomic import atomic_write
-from .config import REPO_ROOT, load_config, lookup
+from .config import REPO_ROOT, drop_retired, load_config, lookup
 from .network import Actor
 
 FORMAT = "hmasar_ti-checkpoint"
@@ -83,13 +83,6 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
     return ckpt
 
 
-_get = lookup
-
-
-def _dig(cfg: dict, dotted: str):
-    return lookup(cfg, dotted, None)
-
-
 def export_model(ckpt: dict, path: str | os.PathLike) -> None:
     """Write the evaluation part of a checkpoint (actors, config, meta) to `path`, atomically."""
     save_checkpoint(path, {"kind": "model", "algo": ckpt["algo"], "config": ckpt["config"],
@@ -100,7 +93,7 @@ def model_candidates(name: str, cfg: dict, models_dir: Path | None = None) -> li
     """Where the shipped model for the config's scenario and team size may lie, in order:
     models/<name>_<scenario>_<N>a/model.pt, and for 2 agents also models/<name>_<scenario>/model.pt."""
     root = MODELS_DIR if models_dir is None else Path(models_dir)
-    scenario, agents = _get(cfg, "env.scenario"), int(_get(cfg, "env.num_agents"))
+    scenario, agents = lookup(cfg, "env.scenario"), int(lookup(cfg, "env.num_agents"))
     out = [root / f"{name}_{scenario}_{agents}a" / "model.pt"]
     if agents == 2:
         out.append(root / f"{name}_{scenario}" / "model.pt")
@@ -117,8 +110,8 @@ def default_model_path(name: str, cfg: dict, models_dir: Path | None = None) -> 
 def missing_model_message(name: str, cfg: dict, models_dir: Path | None = None) -> str:
     looked = " or ".join(str(p.relative_to(p.parents[2])) if len(p.parents) > 2 else str(p)
                          for p in model_candidates(name, cfg, models_dir))
-    return (f"no shipped model for policy {name!r} in scenario {_get(cfg, 'env.scenario')} with "
-            f"{_get(cfg, 'env.num_agents')} agents (looked for {looked}); train one (models/README.md) "
+    return (f"no shipped model for policy {name!r} in scenario {lookup(cfg, 'env.scenario')} with "
+            f"{lookup(cfg, 'env.num_agents')} agents (looked for {looked}); train one (models/README.md) "
             f"or pass --checkpoint PATH")
 
 
@@ -160,7 +153,7 @@ def load_trained_actors(name: str, path: str | os.PathLike | None, cfg: dict) ->
                               f"not {trained_algo(name)!r}; pass --policy {ckpt['algo']}")
     check_compatible(ckpt, cfg)
     actors, shared = actors_from_checkpoint(ckpt)
-    agents = _get(ckpt["config"], "env.num_agents")
+    agents = lookup(ckpt["config"], "env.num_agents")
     if not shared and len(actors) != agents:
         raise CheckpointError(f"checkpoint {ckpt['path']} holds {len(actors)} actors for {agents} agents")
     return TrainedActors(actors, shared, agents, ckpt["path"], ckpt.get("meta", {}))
@@ -172,7 +165,7 @@ def check_compatible(ckpt: dict, cfg: dict, keys=MATCH_KEYS) -> None:
     trained = ckpt["config"]
     problems = []
     for key in keys:
-        a, b = _get(trained, key), _get(cfg, key)
+        a, b = lookup(trained, key), lookup(cfg, key)
         if a != b:
             what = {"env.num_agents": "agent count", "env.map_size": "observation size (env.map_size)"}.get(key, key)
             problems.append(f"{what}: trained with {key}={a}, asked for {key}={b}")
@@ -189,18 +182,19 @@ def warm_start_state(ckpt: dict, cfg: dict) -> dict:
     trained = ckpt["config"]
     # the observation (docs/rules.md §Observation) and the team critic's input have the same shape for every team size, so
     # a deliberate transfer (algo.init_team_size: any) may start N agents from one shared actor
-    other_size = _dig(cfg, "algo.init_team_size") == "any"
+    other_size = lookup(cfg, "algo.init_team_size", None) == "any"
     keys = ("env.map_size", "network") if other_size else ("env.num_agents", "env.map_size", "network")
-    problems = [f"{key}: checkpoint {_dig(trained, key)!r}, this run {_dig(cfg, key)!r}"
-                for key in keys if _dig(trained, key) != _dig(cfg, key)]
+    problems = [f"{key}: checkpoint {lookup(trained, key, None)!r}, this run {lookup(cfg, key, None)!r}"
+                for key in keys if lookup(trained, key, None) != lookup(cfg, key, None)]
     if problems:
         raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems)
                               + (" (algo.init_team_size=any starts another team size from a shared actor)"
                                  if any(p.startswith("env.num_agents") for p in problems) else ""))
     state = ckpt.get("algo_state") or {"actors": ckpt["policy"]["actors"]}
-    if _dig(trained, "env.num_agents") != _dig(cfg, "env.num_agents") and len(state["actors"]) != 1:
+    same_size = lookup(trained, "env.num_agents", None) == lookup(cfg, "env.num_agents", None)
+    if not same_size and len(state["actors"]) != 1:
         raise CheckpointError(f"algo.init_from {ckpt['path']}: algo.init_team_size=any starts "
-                              f"{_dig(cfg, 'env.num_agents')} agents from one shared actor, and this "
+                              f"{lookup(cfg, 'env.num_agents', None)} agents from one shared actor, and this "
                               f"checkpoint holds {len(state['actors'])} (one per agent of its team)")
     return state
 
@@ -211,7 +205,7 @@ def check_resumable(ckpt: dict, cfg: dict, run_dir: str | os.PathLike, world_siz
     curriculum sections, the same world size."""
     if ckpt["kind"] != "train":
         raise ValueError(f"{ckpt['path']} is a {ckpt['kind']} checkpoint; --resume needs a run's last.pt")
-    saved = ckpt["config"]
+    saved = drop_retired(ckpt["config"], ckpt["path"])
     defaults = load_config(None).to_dict()
     for key in RESUME_SECTIONS:
         # a key added to configs/default.yaml after the run started is no difference while it keeps its

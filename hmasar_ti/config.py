@@ -180,14 +180,11 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "algo.value_clip": _float_range(0.0, open_lo=True),
     "algo.entropy_coef": _float_range(0.0),
     "algo.finish_bonus": _float_range(0.0),
-    "algo.kickstart_coef": _float_range(0.0, 1000.0),
-    "algo.kickstart_decay": _int_range(0),
     "algo.max_grad_norm": _float_range(0.0, open_lo=True),
     "algo.lr": _float_range(0.0, 1.0, open_lo=True),
     "algo.critic_lr": _float_range(0.0, 1.0, open_lo=True),
     "algo.adam_eps": _float_range(0.0, 1.0, open_lo=True),
     "algo.ppo_epochs": _int_range(1, 1000),
-    "algo.num_minibatches": _int_range(1),
     "algo.minibatch_size": _int_range(0),
     "algo.micro_batch": _int_range(0),
     "algo.critic_input": _choice("agent", "team"),
@@ -269,12 +266,44 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "planner.belief_explore": _float_range(0.0, 0.1),
     "planner.belief_hysteresis": _float_range(0.0, 1.0),
     "planner.belief_rank_cost": _float_range(0.0, 1.0),
+    "planner.lookahead_k": _int_range(1, 8),
+    "planner.lookahead_steps": _int_range(0, 10_000),
+    **{f"ros.{key}": _float_range(0.0, open_lo=True)
+       for key in ("control_hz", "reach_tolerance_m", "master_timeout_s", "map_timeout_s", "odom_timeout_s",
+                   "startup_timeout_s", "command_timeout_s", "trajectory_hz")},
+    "ros.late_wait_s": _float_range(0.0),
+    "ros.wheel_ramp": _choice("gazebo", "profile", "none"),
+    "ros.torch_threads": _int_range(0, 1024),
 }
 
 
-def register_validator(key: str, check: Callable[[Any], str | None]) -> None:
-    """Let a module that adds keys to default.yaml add their range checks."""
-    VALIDATORS[key] = check
+# Keys that no longer exist. A source may still hold one at a value that had no effect (a run's
+# config.yaml or a checkpoint's config from before): it is dropped. Any other value is an error that
+# names what replaced the key. (no_effect(value, source tree), what to use instead)
+_RETIRED_NOTE = ("kickstarting, a term toward the teacher planner in every actor's loss, was retired: no shipped "
+                 "model used it (git log -S kickstart_coef finds it)")
+RETIRED_KEYS: dict[str, tuple[Callable[[Any, dict], bool], str]] = {
+    "algo.num_minibatches": (lambda v, tree: v == 1 or (lookup(tree, "algo.minibatch_size", 0) or 0) > 0,
+                             "it was folded into algo.minibatch_size: set algo.minibatch_size to the samples of "
+                             "one gradient step (algo.rollout_steps x train.num_envs / num_minibatches, rounded up), "
+                             "0 = the whole rollout at once"),
+    "algo.kickstart_coef": (lambda v, tree: v == 0, _RETIRED_NOTE),
+    "algo.kickstart_decay": (lambda v, tree: True, _RETIRED_NOTE),
+}
+
+
+def drop_retired(tree: dict, where: str) -> dict:
+    """A copy of `tree` (a config mapping) without the retired keys that hold a value of no effect;
+    ConfigError naming the replacement for one that holds any other."""
+    out = copy.deepcopy(tree)
+    for key, (no_effect, instead) in RETIRED_KEYS.items():
+        parent, _, leaf = key.rpartition(".")
+        node = lookup(out, parent, None)
+        if isinstance(node, dict) and leaf in node:
+            if not no_effect(node[leaf], out):
+                raise ConfigError(f"config key {key!r} = {node[leaf]!r} in {where} no longer exists: {instead}")
+            del node[leaf]
+    return out
 
 
 # ---------------------------------------------------------------- loading
@@ -389,10 +418,12 @@ def load_config(path: str | os.PathLike | Iterable[str | os.PathLike] | None = N
         p = Path(p)
         if p.resolve() == DEFAULT_CONFIG.resolve():
             continue
-        _merge(cfg, _read_yaml(p), defaults, str(p), defaults)
+        _merge(cfg, drop_retired(_read_yaml(p), str(p)), defaults, str(p), defaults)
         sources.append(str(p))
     for text in overrides:
         key, value = parse_override(text)
+        if key in RETIRED_KEYS:
+            raise ConfigError(f"override {text!r}: config key {key!r} no longer exists: {RETIRED_KEYS[key][1]}")
         _merge(cfg, _nest(key, value), defaults, f"override {text!r}", defaults)
         sources.append(text)
     _validate(cfg, "after merging " + (", ".join(sources) if sources else "defaults"))

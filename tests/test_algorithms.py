@@ -33,7 +33,7 @@ def test_value_norm_by_hand():
 
 def _algo(name: str, *extra: str):
     cfg = make_cfg(f"algo.name={name}", "env.map_size=10", "env.num_agents=3", "algo.ppo_epochs=2",
-                   "algo.num_minibatches=1", "algo.minibatch_size=0", "train.precision=fp32", *extra)
+                   "algo.minibatch_size=0", "train.precision=fp32", *extra)
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
     return get_algorithm(name)(cfg, torch.device("cpu"), gen), cfg

@@ -69,3 +69,24 @@ def test_bad_files_are_named(tmp_path):
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="must hold a mapping"):
         load_config(listing)
+
+
+def test_retired_keys_name_what_replaced_them(tmp_path):
+    """A key that no longer exists: dropped where it holds a value of no effect (a run's config.yaml
+    from before), a clear error naming its replacement otherwise."""
+    from hmasar_ti.config import drop_retired
+    old = tmp_path / "old.yaml"
+    old.write_text("algo:\n  num_minibatches: 1\n  minibatch_size: 0\n  kickstart_coef: 0.0\n  kickstart_decay: 0\n")
+    cfg = load_config(old)
+    assert cfg.algo.minibatch_size == 0 and "num_minibatches" not in cfg.to_dict()["algo"]
+    four = tmp_path / "four.yaml"
+    four.write_text("algo:\n  num_minibatches: 4\n")
+    with pytest.raises(ConfigError, match=r"'algo.num_minibatches' = 4 in .*four.yaml no longer exists: .*"
+                                          r"algo.minibatch_size"):
+        load_config(four)
+    with pytest.raises(ConfigError, match=r"override 'algo.num_minibatches=1'.*no longer exists.*minibatch_size"):
+        load_config(None, ["algo.num_minibatches=1"])
+    with pytest.raises(ConfigError, match=r"'algo.kickstart_coef' = 2.0 in a checkpoint no longer exists: kickstarting.* was retired"):
+        drop_retired({"algo": {"kickstart_coef": 2.0}}, "a checkpoint")
+    # num_minibatches had no effect beside a minibatch_size > 0
+    assert drop_retired({"algo": {"num_minibatches": 8, "minibatch_size": 512}}, "x") == {"algo": {"minibatch_size": 512}}

@@ -207,46 +207,9 @@ def _target_nll(actor, obs: torch.Tensor, targets: torch.Tensor) -> float:
         return float(-target_log_prob(torch.log_softmax(actor(obs).float(), -1), targets).mean())
 
 
-def test_kickstarting_pulls_the_actors_toward_the_teacher(tmp_path):
-    # HCT from a random init, the same seed with and without the kickstart term; both actors are then
-    # scored on the labelled states of the kickstarted run's last rollout (by the coordinated teacher)
-    maps = room_maps(16, 3)
-    common = ("train.total_steps=12288", "train.precision=fp32", "algo.rollout_steps=16", "train.num_envs=32",
-              "algo.lr=2.0e-3", "algo.ppo_epochs=10")
-    plain = Trainer(small_cfg("hct", *common), tmp_path / "plain", maps=maps)
-    plain.run()
-    kicked = Trainer(small_cfg("hct", *common, "algo.kickstart_coef=2.0", "algo.kickstart_decay=0"),
-                     tmp_path / "kick", maps=maps)
-    kicked.run()
-    assert plain.algo.labels is None and "kickstart_loss" not in _rows(tmp_path / "plain")[0]
-    rows = _rows(tmp_path / "kick")
-    assert {float(r["kickstart_weight"]) for r in rows} == {2.0}
-    B = kicked.buf.obs.shape[0] * kicked.buf.obs.shape[1]
-    obs = kicked.buf.obs.view(B, 2, 20, 20)
-    targets = kicked.algo.labels.flat()[2]                                           # (B, N, 4)
-    for i in range(2):
-        nll_kick = _target_nll(kicked.algo.actors[i], obs[:, i], targets[:, i])
-        nll_plain = _target_nll(plain.algo.actors[i], obs[:, i], targets[:, i])
-        print(f"agent {i}: -log P(target) kickstarted {nll_kick:.3f}, plain {nll_plain:.3f}")
-        # chance (a near-uniform policy) ~1.0; measured (fp32, 1 thread): kickstarted 0.72 / 0.61, plain
-        # 3.31 / 2.43: at this learning rate plain HCT turns nearly deterministic away from the teacher
-        assert nll_kick < 0.85 and nll_kick < nll_plain - 0.5, (i, nll_kick, nll_plain)
-
-
-def test_kickstart_weight_decays_linearly_and_other_algorithms_refuse_it(tmp_path):
-    maps = room_maps(8, 2)
-    for algo in ("happo", "mappo"):
-        t = Trainer(small_cfg(algo, "train.total_steps=3072", "algo.kickstart_coef=2.0", "algo.kickstart_decay=4"),
-                    tmp_path / algo, maps=maps)
-        t.run()
-        weights = [float(r["kickstart_weight"]) for r in _rows(tmp_path / algo)]
-        assert weights == [2.0, 1.5, 1.0, 0.5, 0.0, 0.0], (algo, weights)
-    with pytest.raises(ValueError, match="kickstart_coef=1.0.*not of masac"):
-        Trainer(small_cfg("masac", "algo.kickstart_coef=1.0"), tmp_path / "m", maps=maps)
-    with pytest.raises(ValueError, match="kickstart_coef=1.0.*imitate's loss"):
-        Trainer(_imitate_cfg("algo.kickstart_coef=1.0"), tmp_path / "i", maps=maps)
+def test_a_teacher_that_is_not_a_planner_is_refused(tmp_path):
     with pytest.raises(ValueError, match="algo.teacher='hct'"):
-        Trainer(small_cfg("hct", "algo.kickstart_coef=1.0", "algo.teacher=hct"), tmp_path / "h", maps=maps)
+        Trainer(_imitate_cfg("algo.teacher=hct"), tmp_path / "h", maps=room_maps(8, 2))
 
 
 def test_dihedral_augment_maps_states_and_shortest_moves_together():

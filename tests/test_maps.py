@@ -602,9 +602,9 @@ def test_source_errors(tmp_path):
         load_maps(tmp_path / "maps.txt")
     with pytest.raises(MapError, match=r"generated:abc:0.*COUNT 'abc' is not an integer"):
         load_maps("generated:abc:0")
-    with pytest.raises(MapError, match=r"generated:0:1.*COUNT 0 is not positive"):
+    with pytest.raises(MapError, match=r"generated:0:1.*COUNT 0 is below 1; expected .* COUNT >= 1"):
         load_maps("generated:0:1")
-    with pytest.raises(MapError, match=r"generated:-3:1.*COUNT -3 is not positive"):
+    with pytest.raises(MapError, match=r"generated:-3:1.*COUNT -3 is below 1"):
         load_maps("generated:-3:1")
     with pytest.raises(MapError, match=r"generated:2\.5:1.*COUNT '2\.5' is not an integer"):
         load_maps("generated:2.5:1")
@@ -612,6 +612,8 @@ def test_source_errors(tmp_path):
         load_maps("generated:5")
     with pytest.raises(MapError, match=r"generated:5:x.*SEED 'x' is not an integer"):
         load_maps("generated:5:x")
+    with pytest.raises(MapError, match=r"generated:5:-1.*SEED -1 is below 0; expected .* SEED >= 0"):
+        load_maps("generated:5:-1")
     with pytest.raises(MapError, match=r"count = 0; expected a positive integer"):
         generate_maps(0, seed=1)
     with pytest.raises(MapError, match=r"map_size = 8; the generator needs map_size >= 16"):

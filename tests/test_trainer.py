@@ -82,7 +82,7 @@ def test_short_run_beats_random_play(algo, tmp_path):
 
 
 def tiny_cfg(algo: str, *extra: str):
-    return small_cfg(algo, "train.num_envs=8", "algo.rollout_steps=8", "algo.num_minibatches=2",
+    return small_cfg(algo, "train.num_envs=8", "algo.rollout_steps=8", "algo.minibatch_size=32",
                      "algo.ppo_epochs=2", "curriculum.patience=1", "algo.learning_starts=32",
                      "algo.batch_size=16", "algo.updates_per_iteration=2", "algo.buffer_size=200", *extra)
 
@@ -95,12 +95,10 @@ def _params(trainer) -> torch.Tensor:
 RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"],
                 # the belief teacher's tracker is planner state a resume must restore
                 "imitate+belief": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4",
-                                   "algo.teacher=belief"],
-                # kickstarting: the schedule's iteration and the teacher's planner state are in the resume state
-                "hct+kickstart": ["algo.kickstart_coef=1.0", "algo.kickstart_decay=4"]}
+                                   "algo.teacher=belief"]}
 
 
-@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief", "hct+kickstart"])
+@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief"])
 def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     maps = room_maps(8, 2)
     k = 6

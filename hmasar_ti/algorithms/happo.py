@@ -23,11 +23,6 @@ Per iteration, read top to bottom:
      With the team critic A is the joint advantage that HAPPO's derivation multiplies the factor by.
   4. The critic on L^value (eqs. 11-12): Huber with delta, value clipping with c, on normalised
      returns when algo.value_norm.
-Kickstarting (Schmitt et al. 2018; not in the paper, off by default): with algo.kickstart_coef > 0 a
-planner (algo.teacher, teacher.py) labels every state of the rollout, and each actor's loss in 3. gains
-    lambda_k * L^kick,   L^kick = -log pi(target moves | o)   (the imitation loss of imitate.py)
-with lambda_k = kickstart_coef * max(0, 1 - k / kickstart_decay) at iteration k (constant for decay 0):
-the fine-tuning of a warm start is pulled toward the planner it imitated while the advantage moves it.
 Every network step clips the global gradient norm to algo.max_grad_norm. Forward passes run under
 bf16 autocast where `train.precision` resolves to bf16 (hmasar_ti/precision.py); log-probabilities,
 values, losses and reductions stay fp32. The diagnostics of an update (losses, entropy per agent,
@@ -46,7 +41,6 @@ from .registry import load_actors, register
 from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize, policy_stats,
                      update_factor, weighted_advantage)
 from .rollout import Rollout
-from .teacher import TeacherLabels, target_log_prob
 from .value_norm import ValueNorm
 
 
@@ -90,20 +84,11 @@ class HAPPO:
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, eps=a.adam_eps)
         self.value_norm = ValueNorm().to(device) if a.value_norm else None
-        self.iteration = 0          # updates done (imitate's beta, kickstarting's lambda; in the resume state)
-        self.labels = None          # the teacher labelling the rollout (imitate, kickstarting; bind_env)
+        self.iteration = 0          # updates done (imitate's beta; in the resume state)
+        self.labels = None          # the teacher labelling the rollout (imitate; bind_env)
 
     def bind_env(self, env) -> None:
-        """Called by the trainer once the env exists: with kickstarting, the teacher that labels the rollout."""
-        if self.cfg.algo.kickstart_coef:
-            self.labels = TeacherLabels(self.cfg, env, self.cfg.algo.rollout_steps)
-
-    def kickstart_weight(self) -> float:
-        """lambda_k of the kickstarting term at the current iteration (0 when it is off)."""
-        a = self.cfg.algo
-        if not a.kickstart_coef or a.kickstart_decay == 0:
-            return float(a.kickstart_coef)
-        return a.kickstart_coef * max(0.0, 1.0 - self.iteration / a.kickstart_decay)
+        """Called by the trainer once the env exists (imitate binds its teacher here)."""
 
     # ------------------------------------------------------------------ acting
     def actor_of(self, agent: int) -> Actor:
@@ -113,9 +98,9 @@ class HAPPO:
         return autocast(self.device, self.precision)
 
     def minibatch(self, n: int) -> int:
-        """Samples per gradient step: algo.minibatch_size, or n / algo.num_minibatches when that is 0."""
+        """Samples per gradient step: algo.minibatch_size, or all n when that is 0."""
         a = self.cfg.algo
-        return a.minibatch_size if a.minibatch_size > 0 else -(-n // a.num_minibatches)
+        return a.minibatch_size if a.minibatch_size > 0 else n
 
     def chunk_size(self, n: int) -> int:
         """Samples per forward/backward pass (algo.micro_batch; a minibatch's gradient is accumulated over
@@ -156,11 +141,7 @@ class HAPPO:
     def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
             t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """obs (E, N, S, S), time_frac (E,) -> actions (E, N) int64, log pi(a|o) (E, N), values (E, N);
-        with kickstarting the teacher labels the state at rollout slot t."""
-        if self.labels is not None:
-            if t is None:
-                raise ValueError("with algo.kickstart_coef > 0, act needs t, the rollout slot whose labels it writes")
-            self.labels.label(t)
+        t, the rollout slot, is for algorithms that label it (imitate)."""
         logits = self._logits(obs)                                                   # (E, N, 4)
         logp_all = torch.log_softmax(logits, -1)                                     # (E, N, 4) fp32
         actions = sample_categorical(logp_all.exp(), self.gen)                       # (E, N)
@@ -191,8 +172,6 @@ class HAPPO:
                  "grad_norm_critic", "value_mean", "return_mean", "factor_std"]
         names += [f"{k}_{i}" for i in range(N) for k in ("entropy_agent", "grad_norm_actor")]
         names += [f"{k}_{m}" for m in range(N) for k in ("factor_mean_pos", "factor_std_pos")]
-        if self.cfg.algo.kickstart_coef:
-            names += ["kickstart_loss", "kickstart_weight"]
         return Diagnostics(names, self.device)
 
     def extra_fields(self) -> list[str]:
@@ -241,11 +220,8 @@ class HAPPO:
     def update(self, buf: Rollout) -> dict[str, float]:
         diag = self.diagnostics()
         x = self.advantages(buf, diag)
-        targets = self.labels.flat()[2] if self.labels is not None else None           # (B, N, 4) kickstarting
-        self.update_actors(x["obs"], x["actions"], x["logp"], x["adv"], diag, targets)      # 3.
+        self.update_actors(x["obs"], x["actions"], x["logp"], x["adv"], diag)               # 3.
         self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag)  # 4.
-        if targets is not None:
-            diag.add("kickstart_weight", self.kickstart_weight())
         self.iteration += 1
         return diag.read()
 
@@ -285,12 +261,9 @@ class HAPPO:
             return torch.cat([actor.log_prob(obs[s:s + step], actions[s:s + step])
                               for s in range(0, obs.shape[0], step)])
 
-    def _policy_step(self, actor: Actor, opt, obs, actions, old_logp, M, diag: Diagnostics, agent: int | None,
-                     targets: torch.Tensor | None = None):
-        """One minibatch of eq. 9 for `actor`: obs (b, S, S), actions (b,), old_logp (b,), M (b,); with
-        kickstarting the teacher's target moves (b, 4) bool."""
+    def _policy_step(self, actor: Actor, opt, obs, actions, old_logp, M, diag: Diagnostics, agent: int | None):
+        """One minibatch of eq. 9 for `actor`: obs (b, S, S), actions (b,), old_logp (b,), M (b,)."""
         a = self.cfg.algo
-        kick_weight = self.kickstart_weight() if targets is not None else 0.0
 
         def loss_of(s: int, e: int) -> torch.Tensor:
             with self.autocast():
@@ -298,10 +271,6 @@ class HAPPO:
                 logp = actor.log_prob_from_logits(logits, actions[s:e])                # (c,) fp32
                 entropy = actor.entropy_from_logits(logits)                            # (c,) fp32
             L_policy = clipped_surrogate(logp, old_logp[s:e], M[s:e], a.clip)          # eq. 9
-            L_kick = None
-            if targets is not None:
-                L_kick = -target_log_prob(torch.log_softmax(logits.float(), -1), targets[s:e]).mean()
-                diag.add("kickstart_loss", L_kick.detach())
             with torch.no_grad():
                 diag.add("policy_loss", L_policy)
                 diag.add("entropy", entropy.mean())
@@ -310,17 +279,15 @@ class HAPPO:
                 if agent is not None:
                     diag.add(f"entropy_agent_{agent}", entropy.mean())
             loss = L_policy - a.entropy_coef * entropy.mean()
-            return loss if L_kick is None else loss + kick_weight * L_kick
+            return loss
 
         norm = self._accumulated_step(opt, actor, obs.shape[0], loss_of)
         if agent is not None:
             diag.add(f"grad_norm_actor_{agent}", norm)
 
     def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
-                      adv: torch.Tensor, diag: Diagnostics | None = None,
-                      targets: torch.Tensor | None = None) -> Diagnostics:
-        """Sequential update (3.). obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N);
-        kickstarting's target moves (B, N, 4) bool or None."""
+                      adv: torch.Tensor, diag: Diagnostics | None = None) -> Diagnostics:
+        """Sequential update (3.). obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N)."""
         a = self.cfg.algo
         diag = diag if diag is not None else self.diagnostics()
         B, N = actions.shape
@@ -338,8 +305,7 @@ class HAPPO:
             for _ in range(a.ppo_epochs):
                 for mb in self._minibatches(B):
                     M = weighted_advantage(factor[mb], adv[mb, m])                      # (b,) eq. 10
-                    self._policy_step(actor, opt, obs[mb, m], actions[mb, m], old_logp[mb, m], M, diag, m,
-                                      None if targets is None else targets[mb, m])
+                    self._policy_step(actor, opt, obs[mb, m], actions[mb, m], old_logp[mb, m], M, diag, m)
             if a.sequential:
                 new_logp = self._log_prob(actor, obs[:, m], actions[:, m])              # (B,) after the update
                 factor = update_factor(factor, new_logp, old_logp[:, m])                # (B,) pi_bar / pi
@@ -395,7 +361,7 @@ class HAPPO:
         self.critic_opt.load_state_dict(state["critic_opt"])
         if self.value_norm is not None:
             self.value_norm.load_state_dict(state["value_norm"])
-        self.iteration = int(state.get("iteration", 0))    # resume states before kickstarting lack it
+        self.iteration = int(state.get("iteration", 0))
         if self.labels is not None:
             self.labels.load_state_dict(state.get("teacher", {}))
 

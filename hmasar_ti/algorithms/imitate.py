@@ -162,9 +162,6 @@ class Imitate(HAPPO):
     def bind_env(self, env) -> None:
         """Called by the trainer once the env exists: the teacher plans on it, and the buffers are sized."""
         a = self.cfg.algo
-        if a.kickstart_coef:
-            raise ValueError(f"algo.kickstart_coef={a.kickstart_coef} is a term of the PPO family's actor loss "
-                             f"(hct, happo, happo_nc, mappo); imitate's loss is the imitation itself: set it to 0")
         self.env = env
         T, E, N, S = a.rollout_steps, env.num_envs, env.num_agents, env.map_size
         dev = env.device

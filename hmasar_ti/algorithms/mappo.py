@@ -19,21 +19,17 @@ class MAPPO(HAPPO):
     shared_actor = True
 
     def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
-                      adv: torch.Tensor, diag=None, targets: torch.Tensor | None = None):
-        """Simultaneous update. obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N);
-        kickstarting's target moves (B, N, 4) bool or None."""
+                      adv: torch.Tensor, diag=None):
+        """Simultaneous update. obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N)."""
         a = self.cfg.algo
         diag = diag if diag is not None else self.diagnostics()
         B, N = actions.shape
         S = obs.shape[-1]
         obs, actions = obs.reshape(B * N, S, S), actions.reshape(B * N)                 # (B*N, S, S), (B*N,)
         old_logp, adv = old_logp.reshape(B * N), adv.reshape(B * N)                     # (B*N,), (B*N,)
-        if targets is not None:
-            targets = targets.reshape(B * N, 4)                                         # (B*N, 4)
         actor, opt = self.actors[0], self.actor_opts[0]
         for _ in range(a.ppo_epochs):
             for mb in self._minibatches(B * N):
                 # eq. 9 with M = A; the shared actor's entropy and gradient norm land in the agent-0 columns
-                self._policy_step(actor, opt, obs[mb], actions[mb], old_logp[mb], adv[mb], diag, 0,
-                                  None if targets is None else targets[mb])
+                self._policy_step(actor, opt, obs[mb], actions[mb], old_logp[mb], adv[mb], diag, 0)
         return diag

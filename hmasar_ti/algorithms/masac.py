@@ -99,9 +99,6 @@ class Replay:
 class MASAC:
     def __init__(self, cfg, device: torch.device, generator: torch.Generator):
         a = cfg.algo
-        if a.kickstart_coef:
-            raise ValueError(f"algo.kickstart_coef={a.kickstart_coef}: kickstarting is a term of the PPO family's "
-                             f"actor loss (hct, happo, happo_nc, mappo), not of masac: set it to 0")
         if cfg.train.precision == "bf16":
             raise ValueError("train.precision=bf16: masac has no bf16 path (its actors and critics run in fp32); "
                              "set train.precision to auto or fp32")

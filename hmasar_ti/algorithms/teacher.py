@@ -1,4 +1,4 @@
-"""A planner that labels the states of a rollout: the teacher of DAgger (imitate.py) and of kickstarting (happo.py).
+"""A planner that labels the states of a rollout: the teacher of DAgger (imitate.py).
 
 Every step the teacher (`algo.teacher`, any planner name) plans on the env's state, reading the env's
 tensors with its own kernels, and writes, at rollout slot t, for every (environment, agent):

@@ -64,11 +64,6 @@ def trail_ring(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti
 
 
 @ti.func
-def trail_cell(history: ti.template(), e: ti.i32, a: ti.i32, t: ti.i32, back: ti.i32) -> ti.math.ivec2:
-    return trail_ring(history, e, a, t, back, history.shape[2])
-
-
-@ti.func
 def map_at(arr: ti.template(), e: ti.i32, r: ti.i32, c: ti.i32, height: ti.template(), width: ti.template()):
     """arr[e, r, c] of a team map given as (E, H, W) or flattened to (E*H*W,)."""
     if ti.static(len(arr.shape) == 1):

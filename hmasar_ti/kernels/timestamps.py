@@ -34,14 +34,9 @@ def refresh_known(maps: U8_3, known: I8_3, last_seen: I32_3, episode: I32_1, ste
 
 
 @ti.func
-def clear_env(known: ti.template(), last_seen: ti.template(), e: ti.i32):
-    """Forget environment e's known map at an episode start."""
-    clear_env_hw(known, last_seen, e, known.shape[1], known.shape[2])
-
-
-@ti.func
 def clear_env_hw(known: ti.template(), last_seen: ti.template(), e: ti.i32, height: ti.template(),
                  width: ti.template()):
+    """Forget environment e's known map at an episode start."""
     for r, c in ti.ndrange(height, width):
         known[e, r, c] = ti.i8(UNKNOWN)
         last_seen[e, r, c] = -1

@@ -72,6 +72,19 @@ def generate_maps(count: int, seed: int, map_size: int = 60) -> MapSet:
                   source=f"generated:{count}:{seed}")
 
 
+def _generated_field(src: str, name: str, text: str, minimum: int) -> int:
+    """COUNT or SEED of generated:COUNT:SEED, an integer >= minimum, else a MapError naming it."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise MapError(f"map source {src!r}: {name} {text!r} is not an integer; "
+                       f"expected generated:COUNT:SEED with {name} >= {minimum}") from None
+    if value < minimum:
+        raise MapError(f"map source {src!r}: {name} {value} is below {minimum}; "
+                       f"expected generated:COUNT:SEED with {name} >= {minimum}")
+    return value
+
+
 def load_maps(source: str | os.PathLike, map_size: int = 60, largest_region: bool = False) -> MapSet:
     """Load and validate a map set; see the module docstring for the accepted sources."""
     if isinstance(map_size, bool) or not isinstance(map_size, (int, np.integer)) or map_size < 1:
@@ -84,21 +97,8 @@ def load_maps(source: str | os.PathLike, map_size: int = 60, largest_region: boo
         parts = src.split(":")
         if len(parts) != 3:
             raise MapError(f"map source {src!r}: expected generated:COUNT:SEED")
-        try:
-            count = int(parts[1])
-        except ValueError:
-            raise MapError(f"map source {src!r}: COUNT {parts[1]!r} is not an integer; "
-                           f"expected generated:COUNT:SEED with COUNT >= 1") from None
-        if count < 1:
-            raise MapError(f"map source {src!r}: COUNT {count} is not positive; "
-                           f"expected generated:COUNT:SEED with COUNT >= 1")
-        try:
-            seed = int(parts[2])
-        except ValueError:
-            raise MapError(f"map source {src!r}: SEED {parts[2]!r} is not an integer; "
-                           f"expected generated:COUNT:SEED with SEED >= 0") from None
-        if seed < 0:
-            raise MapError(f"map source {src!r}: SEED {seed} is negative; expected SEED >= 0")
+        count = _generated_field(src, "COUNT", parts[1], 1)
+        seed = _generated_field(src, "SEED", parts[2], 0)
         ms = generate_maps(count, seed, map_size)
         return finalize_maps(ms.walls, ms.start, ms.names, src, largest_region, f"map source {src!r}")
     m = NPZ_SLICE.match(src)
