@@ -5,7 +5,7 @@ maps of eval.maps (episode i on map i), prints one table per (scenario, agents) 
 paper's Tables I and II (SR, ASC, VSC, AFT, VFT), and with --out writes the results as JSON; with
 several team sizes it also plots SR and ASC against the number of agents (Figs. 8 and 9). See
 hmasar_ti/evaluation.py for the loop, hmasar_ti/tables.py for the tables, hmasar_ti/results.py for
-the results files and plots, and hmasar_ti/policies.py for the policies.
+the results files and plots, and hmasar_ti/policies/ for the policies.
 
 --robot NAME (a profile of configs/robots/ or a profile YAML) adds per policy a robot-level
 table: the share of feasible steps, the mission time in seconds (minimal step durations, and at the

@@ -49,7 +49,7 @@ from .config import Config
 from .env import SearchEnv
 from .intervals import metric_intervals
 from .maps import MapSet, resolve_eval_maps
-from .policies import POLICIES, PolicyError, make_policy
+from .policies import POLICIES, PolicyError, make_policy, policy_checkpoint
 from .robot import RUN_KEYS, RobotProfile, load_robot
 from .robot_tracker import RobotTracker, moved_cells
 
@@ -331,13 +331,7 @@ def merge_seeds(first: RunResult, more: Sequence[RunResult]) -> RunResult:
 
 
 def _make(name: str, run_cfg: Config, checkpoint: str | None, hybrid: bool | None):
-    if checkpoint is None and name not in POLICIES:  # learned policy, no --checkpoint: the shipped model
-        from .checkpoint import LEARNED_POLICIES, SCRATCH_POLICIES, default_model_path, missing_model_message
-        shipped = default_model_path(name, run_cfg)
-        if not shipped.is_file() and name in LEARNED_POLICIES + SCRATCH_POLICIES:
-            raise PolicyError(missing_model_message(name, run_cfg))
-        checkpoint = str(shipped) if shipped.is_file() else None
-    return make_policy(name, run_cfg, None if name in POLICIES else checkpoint, hybrid)
+    return make_policy(name, run_cfg, policy_checkpoint(name, run_cfg, checkpoint), hybrid)
 
 
 # ---------------------------------------------------------------- Tables I and II

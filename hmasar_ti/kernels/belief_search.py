@@ -59,6 +59,28 @@ def layer_values(known: ti.template(), belief: ti.template(), e: ti.i32, r: ti.i
 
 
 @ti.func
+def belief_tables(known: ti.template(), belief: ti.template(), integral: ti.template(), e: ti.i32,
+                  unknown_milli: ti.i32, explore_mass: ti.i32):
+    """Step 2 for environment e: the summed-area tables of the LAYERS value layers."""
+    height = known.shape[1]
+    width = known.shape[2]
+    stride = width + 1
+    layer = (height + 1) * stride
+    for c in range(stride):
+        for L in ti.static(range(LAYERS)):
+            integral[e, L * layer + c] = 0
+    for r in range(height):
+        for L in ti.static(range(LAYERS)):
+            integral[e, L * layer + (r + 1) * stride] = 0
+        row = ti.math.ivec3(0, 0, 0)
+        for c in range(width):
+            row += layer_values(known, belief, e, r, c, unknown_milli, explore_mass)
+            at = (r + 1) * stride + c + 1
+            for L in ti.static(range(LAYERS)):
+                integral[e, L * layer + at] = integral[e, L * layer + at - stride] + row[L]
+
+
+@ti.func
 def goal_gain(known: ti.template(), integral: ti.template(), state: ti.template(), e: ti.i32, cell: ti.i32,
               radius: ti.i32) -> ti.i32:
     """The gain of `cell` given the goals already assigned (module docstring, step 3)."""
@@ -133,27 +155,12 @@ def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agen
 
     integral: (E, LAYERS * (H+1) * (W+1)) scratch for the summed-area tables."""
     copied_in(actions)   # written for the active environments only, never read
-    height = known.shape[1]
-    width = known.shape[2]
-    stride = width + 1
-    layer = (height + 1) * stride
     for e, a in actions:
         if active[e]:
             search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
     for e in range(actions.shape[0]):
         if active[e]:
-            for c in range(stride):
-                for L in ti.static(range(LAYERS)):
-                    integral[e, L * layer + c] = 0
-            for r in range(height):
-                for L in ti.static(range(LAYERS)):
-                    integral[e, L * layer + (r + 1) * stride] = 0
-                row = ti.math.ivec3(0, 0, 0)
-                for c in range(width):
-                    row += layer_values(known, belief, e, r, c, unknown_milli, explore_mass)
-                    at = (r + 1) * stride + c + 1
-                    for L in ti.static(range(LAYERS)):
-                        integral[e, L * layer + at] = integral[e, L * layer + at - stride] + row[L]
+            belief_tables(known, belief, integral, e, unknown_milli, explore_mass)
             greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
                               ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli), best_goal)
             step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

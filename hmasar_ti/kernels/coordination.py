@@ -175,16 +175,35 @@ def search_through_teammates(known: ti.template(), dist: ti.template(), queue: t
 @ti.func
 def greedy_assignment(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
                       agent_pos: ti.template(), state: ti.template(), e: ti.i32, avoid_agents: ti.i32,
-                      params: ti.math.ivec4, goal_of: ti.template()):
+                      params: ti.template(), goal_of: ti.template()):
     """Burgard's greedy assignment for environment e: each of N rounds, of the agents without a goal,
     the one whose best goal has the largest utility takes it. goal_of(known, dist, queue, integral,
     state, e, a, reached, previous, params) -> (cell, utility numerator, denominator > 0), the
     planner's utility of the agent's best goal given the goals assigned so far; utilities compare as
     fractions (cross products in 64 bits). An agent with no goal that teammates box in plans again
     through them."""
-    num_agents = agent_pos.shape[1]
-    for a in range(num_agents):
+    for a in range(agent_pos.shape[1]):
         state[e, a, ASSIGNED] = 0
+    assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params, goal_of, keep_goal, 0)
+
+
+@ti.func
+def keep_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+              state: ti.template(), e: ti.i32, a: ti.i32, goal: ti.i32, params: ti.template(),
+              extra: ti.template()) -> ti.i32:
+    """The round winner takes the goal goal_of found (greedy_assignment's choice)."""
+    return goal
+
+
+@ti.func
+def assign_rounds(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+                  agent_pos: ti.template(), state: ti.template(), e: ti.i32, avoid_agents: ti.i32,
+                  params: ti.template(), goal_of: ti.template(), choose: ti.template(), extra: ti.template()):
+    """The rounds of greedy_assignment for the agents whose ASSIGNED is 0 (the caller sets it; the
+    agents already assigned keep their GOAL, which counts as a teammate's goal). The round's winner
+    takes choose(known, dist, queue, integral, state, e, winner, goal, params, extra), the goal
+    goal_of found or another (keep_goal: that one; kernels/lookahead.py re-scores the top k)."""
+    num_agents = agent_pos.shape[1]
     for _ in range(num_agents):
         pick = -1
         pick_goal = NO_CELL
@@ -205,8 +224,11 @@ def greedy_assignment(known: ti.template(), dist: ti.template(), queue: ti.templ
                     pick_goal = goal
                     pick_num = num
                     pick_den = den
-        state[e, pick, GOAL] = pick_goal
-        state[e, pick, ASSIGNED] = 1
+        if pick >= 0:
+            if pick_goal >= 0:
+                pick_goal = choose(known, dist, queue, integral, state, e, pick, pick_goal, params, extra)
+            state[e, pick, GOAL] = pick_goal
+            state[e, pick, ASSIGNED] = 1
 
 
 @ti.func

@@ -1,0 +1,160 @@
+"""The `oracle_bound` planner: a privileged bound, never a shipped policy. It reads what no agent can
+observe, every active target's true position (`target_pos`) and the true map (`maps`), to measure
+how far above the planners a team could get.
+
+Per environment, every step (one launch):
+
+1. every agent's BFS over the known free cells, as `belief` (kernels/belief_search.py); and, once a
+   target is active, its BFS over the true map's free cells, teammates' cells blocked with
+   `avoid_agents` (through them where that leaves the agent with no active target in reach);
+2. a greedy assignment of agents to active targets by true path length: of the agents and targets
+   not yet paired, the pair of the shortest path is paired (ties to the lower agent index, then
+   the lower target index), until agents or targets run out. A paired agent takes the first
+   action of a shortest true-map path to its target's cell of this step (the walk of
+   paths.first_step), re-planned every step as the target moves;
+3. the agents left without a target (all of them before a target exists: beta before its spawn;
+   the surplus once fewer targets than agents remain) act as `belief` does: the greedy belief
+   assignment of kernels/belief_search.py over them alone, the paired agents' goals (their
+   targets' cells) counting as teammates' goals whose windows the others' gains discount.
+
+With no active target the actions are `belief`'s exactly.
+"""
+import taichi as ti
+
+from .belief_search import belief_tables, best_goal
+from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, NEIGHBOURS, U8_1, U8_3, copied_in
+from .coordination import ASSIGNED, GOAL, assign_rounds, keep_goal, search_from_agent, step_towards_goals
+from .paths import BLOCKED, first_step
+
+NO_TARGET = -1
+
+
+@ti.func
+def true_bfs(maps: ti.template(), m: ti.i32, dist: ti.template(), queue: ti.template(), e: ti.i32, a: ti.i32,
+             src: ti.i32, agent_pos: ti.template(), avoid_agents: ti.i32):
+    """Distances from `src` over the free cells of map m into dist[e, a, :] (-1 unreached), the cells
+    of environment e's other agents not entered with avoid_agents (dist BLOCKED)."""
+    height = maps.shape[1]
+    width = maps.shape[2]
+    for i in range(height * width):
+        dist[e, a, i] = -1
+    if avoid_agents:
+        for b in range(agent_pos.shape[1]):
+            if b != a:
+                dist[e, a, agent_pos[e, b, 0] * width + agent_pos[e, b, 1]] = BLOCKED
+    dist[e, a, src] = 0
+    queue[e, a, 0] = src
+    head = 0
+    tail = 1
+    while head < tail:
+        cur = queue[e, a, head]
+        head += 1
+        r = cur // width
+        c = cur % width
+        for n in ti.static(range(4)):
+            nr = r + NEIGHBOURS[n][0]
+            nc = c + NEIGHBOURS[n][1]
+            if 0 <= nr < height and 0 <= nc < width:
+                nxt = nr * width + nc
+                if maps[m, nr, nc] == FREE and dist[e, a, nxt] == -1:
+                    dist[e, a, nxt] = dist[e, a, cur] + 1
+                    queue[e, a, tail] = nxt
+                    tail += 1
+
+
+@ti.func
+def target_cell(target_pos: ti.template(), e: ti.i32, k: ti.i32, width: ti.i32) -> ti.i32:
+    """Target k's cell (row * W + col), -1 where it is inactive."""
+    cell = -1
+    if target_pos[e, k, 0] >= 0:
+        cell = target_pos[e, k, 0] * width + target_pos[e, k, 1]
+    return cell
+
+
+@ti.func
+def reaches_a_target(dist: ti.template(), target_pos: ti.template(), e: ti.i32, a: ti.i32, width: ti.i32) -> ti.i32:
+    out = 0
+    for k in range(target_pos.shape[1]):
+        cell = target_cell(target_pos, e, k, width)
+        if cell >= 0:
+            if dist[e, a, cell] >= 0:
+                out = 1
+    return out
+
+
+@ti.func
+def pair_targets(tdist: ti.template(), target_pos: ti.template(), chase: ti.template(), e: ti.i32,
+                 width: ti.i32):
+    """Step 2's greedy pairing into chase[e, a] (the target index, NO_TARGET if none)."""
+    num_agents = chase.shape[1]
+    num_targets = target_pos.shape[1]
+    for a in range(num_agents):
+        chase[e, a] = NO_TARGET
+    for _ in range(num_agents):
+        best_a = -1
+        best_k = -1
+        best_d = 0
+        for a in range(num_agents):
+            if chase[e, a] == NO_TARGET:
+                for k in range(num_targets):
+                    cell = target_cell(target_pos, e, k, width)
+                    if cell >= 0:
+                        taken = 0
+                        for b in range(num_agents):
+                            if chase[e, b] == k:
+                                taken = 1
+                        d = tdist[e, a, cell]
+                        if not taken and d >= 0 and (best_a < 0 or d < best_d):
+                            best_a = a
+                            best_k = k
+                            best_d = d
+        if best_a >= 0:
+            chase[e, best_a] = best_k
+
+
+@ti.kernel
+def oracle_actions(maps: U8_3, known: I8_3, belief: F32_3, target_pos: I32_3, step: I32_1, episode: I32_1,
+                   agent_pos: I32_3, active: U8_1, dist: I32_3, queue: I32_3, tdist: I32_3, tqueue: I32_3,
+                   integral: I32_2, state: I32_3, chase: I32_2, actions: I32_2, seed: ti.u32, radius: ti.i32,
+                   offset: ti.i32, unknown_milli: ti.i32, explore_mass: ti.i32, hysteresis_milli: ti.i32,
+                   rank_milli: ti.i32, avoid_agents: ti.i32):
+    """actions[e, a] for every agent of the active environments (see the module docstring).
+
+    tdist, tqueue: (E, N, H*W) scratch of the true-map BFS; chase: (E, N) the paired target (out);
+    the other arguments as kernels/belief_search.belief_actions takes them."""
+    copied_in(actions)   # written for the active environments only, never read
+    height = known.shape[1]
+    width = known.shape[2]
+    for e, a in actions:
+        if active[e]:
+            search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
+            any_target = 0
+            for k in range(target_pos.shape[1]):
+                if target_pos[e, k, 0] >= 0:
+                    any_target = 1
+            if any_target:
+                m = episode[e] % maps.shape[0]
+                src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+                true_bfs(maps, m, tdist, tqueue, e, a, src, agent_pos, avoid_agents)
+                if avoid_agents and not reaches_a_target(tdist, target_pos, e, a, width):
+                    true_bfs(maps, m, tdist, tqueue, e, a, src, agent_pos, 0)
+    for e in range(actions.shape[0]):
+        if active[e]:
+            pair_targets(tdist, target_pos, chase, e, width)
+            for a in range(agent_pos.shape[1]):
+                k = chase[e, a]
+                state[e, a, ASSIGNED] = 0
+                if k != NO_TARGET:
+                    state[e, a, ASSIGNED] = 1
+                    state[e, a, GOAL] = target_cell(target_pos, e, k, width)
+            belief_tables(known, belief, integral, e, unknown_milli, explore_mass)
+            assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
+                          ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli), best_goal, keep_goal, 0)
+            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)
+            for a in range(agent_pos.shape[1]):
+                k = chase[e, a]
+                if k != NO_TARGET:
+                    src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
+                    act = first_step(tdist, e, a, width, height, src, target_cell(target_pos, e, k, width))
+                    if act >= 0:
+                        actions[e, a] = act

@@ -1,0 +1,233 @@
+"""The classical planners (the package docstring lists them) and the hybrid decision mechanism around any policy."""
+from __future__ import annotations
+
+import torch
+
+from ..kernels import belief, belief_search, coordination, lookahead, paths, rescue, sampling
+
+from ..config import Config
+from .base import Policy, PolicyError, register_policy
+
+
+@register_policy("random")
+class RandomPolicy(Policy):
+    """Uniformly random actions from the hash of (seed, episode, step, agent)."""
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        sampling.random_actions(env.episode, env.step_count, self.active(env), self.actions, env.seed)
+        return self.actions
+
+
+@register_policy("frontier")
+class FrontierPolicy(Policy):
+    """Nearest frontier per agent, re-planned every step, no coordination; random once none is left."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        E, N = env.num_envs, env.num_agents
+        self.frontier = torch.full((E, N), -1, dtype=torch.int32, device=env.device)
+        self.stalest = torch.full((E, N), -1, dtype=torch.int32, device=env.device)
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        paths.plan_paths(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos, self.active(env),
+                         env.bfs_dist, env.bfs_queue, self.frontier, self.stalest, self.actions, env.seed,
+                         env.cfg.env.stale_steps, paths.FALLBACK_RANDOM, 0)
+        return self.actions
+
+
+def _replan_any(cfg: Config) -> int:
+    return int(cfg.planner.rescue_replan == "any")
+
+
+@register_policy("rescue")
+class RescuePolicy(Policy):
+    """The rescue algorithm of docs/rules.md §Planners as the whole policy (kernels/rescue.py)."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        E, N = env.num_envs, env.num_agents
+        self.state = torch.full((E, N, rescue.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+
+    @property
+    def goal(self) -> torch.Tensor:
+        return self.state[..., rescue.GOAL]
+
+    @property
+    def kind(self) -> torch.Tensor:
+        return self.state[..., rescue.KIND]
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        rescue.rescue_actions(env.maps, env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
+                              env.history, env.view_r, self.active(env), env.bfs_dist, env.bfs_queue, self.state,
+                              self.actions, env.seed, env.cfg.env.stale_steps, _replan_any(self.cfg), 0, 1, 1)
+        return self.actions
+
+
+@register_policy("coordinated")
+class CoordinatedPolicy(Policy):
+    """Burgard-style coordinated goal assignment over frontiers and stale cells (kernels/coordination.py)."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        E, N, S = env.num_envs, env.num_agents, env.map_size
+        self.state = torch.full((E, N, coordination.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+        self.integral = torch.zeros((E, 2 * (S + 1) * (S + 1)), dtype=torch.int32, device=env.device)
+        p = self.cfg.planner
+        self._params = (int(p.gain_radius), round(p.stale_weight * coordination.UNIT),
+                        round(p.distance_cost * coordination.UNIT), round(p.stale_distance_cost * coordination.UNIT),
+                        round(p.hysteresis * coordination.UNIT),
+                        round(p.rank_cost * coordination.UNIT), int(p.avoid_agents))
+
+    @property
+    def goal(self) -> torch.Tensor:
+        return self.state[..., coordination.GOAL]
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        coordination.coordinated_actions(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
+                                         self.active(env), env.bfs_dist, env.bfs_queue, self.integral, self.state,
+                                         self.actions, env.seed, env.cfg.env.stale_steps, *self._params)
+        return self.actions
+
+
+class TargetBelief:
+    """The target belief of docs/rules.md §Belief for one environment batch (kernels/belief.py): `update(env, active)`
+    once per step after env.step; `belief` (E, H, W) float32 is the expected number of missing targets
+    per cell. Used by the `belief` planner and by `--render-belief`."""
+
+    def __init__(self, env):
+        E, S = env.num_envs, env.map_size
+        f32 = dict(dtype=torch.float32, device=env.device)
+        self.belief = torch.zeros((E, S, S), **f32)
+        self._scratch = torch.zeros((E, S, S), **f32)
+        self._scale = torch.zeros(E, **f32)
+        self.state = torch.full((E, belief.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+        c = env.cfg.env
+        self._params = (int(env.num_targets), int(env.alpha), float(c.beta_spawn), int(c.beta_min_explored),
+                        int(c.target_exclusion_radius))
+
+    def update(self, env, active: torch.Tensor) -> torch.Tensor:
+        belief.update_belief(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos, env.spawned,
+                             env.found, active, self.belief, self._scratch, self.state, self._scale, *self._params)
+        return self.belief
+
+
+@register_policy("belief")
+class BeliefPolicy(Policy):
+    """Goals by expected targets found per step of travel under the target belief (kernels/belief_search.py)."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        E, N, S = env.num_envs, env.num_agents, env.map_size
+        self.tracker = TargetBelief(env)
+        self.state = torch.full((E, N, belief_search.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+        self.integral = torch.zeros((E, belief_search.LAYERS * (S + 1) * (S + 1)), dtype=torch.int32,
+                                    device=env.device)
+        p = self.cfg.planner
+        self._params = (int(p.belief_radius), int(p.belief_offset), round(p.belief_unknown_weight * 1000),
+                        round(p.belief_explore * belief_search.MASS_UNIT), round(p.belief_hysteresis * 1000),
+                        round(p.belief_rank_cost * 1000), int(p.avoid_agents))
+
+    @property
+    def belief(self) -> torch.Tensor:
+        return self.tracker.belief
+
+    @property
+    def goal(self) -> torch.Tensor:
+        return self.state[..., belief_search.GOAL]
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        active = self.active(env)
+        self.tracker.update(env, active)
+        belief_search.belief_actions(env.known, self.tracker.belief, env.step_count, env.episode, env.agent_pos,
+                                     active, env.bfs_dist, env.bfs_queue, self.integral, self.state, self.actions,
+                                     env.seed, *self._params)
+        return self.actions
+
+
+
+@register_policy("belief_lookahead")
+class BeliefLookaheadPolicy(BeliefPolicy):
+    """`belief` whose agents re-score their `planner.lookahead_k` goals of largest utility by a rollout of
+    `planner.lookahead_steps` steps along each path (kernels/lookahead.py); k = 1 or 0 steps is `belief`."""
+
+    def reset(self, env) -> None:
+        p = self.cfg.planner
+        self._lookahead = (lookahead_parameter(p, "lookahead_k", 1, lookahead.MAX_K),
+                           lookahead_parameter(p, "lookahead_steps", 0, 10_000))
+        super().reset(env)
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        active = self.active(env)
+        self.tracker.update(env, active)
+        lookahead.lookahead_actions(env.known, self.tracker.belief, env.step_count, env.episode, env.agent_pos,
+                                    active, env.bfs_dist, env.bfs_queue, self.integral, self.state, self.actions,
+                                    env.seed, *self._params, *self._lookahead)
+        return self.actions
+
+
+def lookahead_parameter(planner, key: str, lo: int, hi: int) -> int:
+    """planner.<key> as an integer in lo..hi, else a PolicyError that names the key."""
+    value = getattr(planner, key, None)
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise PolicyError(f"policy 'belief_lookahead': planner.{key} = {value!r}; expected an integer in {lo}..{hi}")
+    return value
+
+class Hybrid(Policy):
+    """The hybrid decision mechanism (docs/rules.md §Planners) around any policy: stuck agents hand over to the rescue
+    algorithm until they reach its goal. `mode` (E, N): 1 where the rescue algorithm acts."""
+
+    def __init__(self, base, cfg: Config):
+        super().__init__(cfg)
+        if isinstance(base, Hybrid):
+            raise PolicyError("the hybrid decision mechanism is already applied to this policy")
+        self.base = base   # a Policy, or any object with reset(env) / act(env) (a trainer's learned policy)
+        self.name = f"{getattr(base, 'name', type(base).__name__)}+hybrid"
+        self.learned = bool(getattr(base, "learned", False))
+        self.num_agents = getattr(base, "num_agents", None)
+        self.source = getattr(base, "source", None)
+        self.repeat_count = int(cfg.hybrid.repeat_count)
+        self.window = int(cfg.hybrid.window)
+
+    @property
+    def episode_limit(self):
+        return self._limit
+
+    @episode_limit.setter
+    def episode_limit(self, value):
+        self._limit = value
+        if hasattr(self, "base"):
+            self.base.episode_limit = value
+
+    def reset(self, env) -> None:
+        if env.history.shape[2] < self.window:
+            raise PolicyError(f"hybrid.window = {self.window} needs a position history of that length; the "
+                              f"environment keeps {env.history.shape[2]} (construct SearchEnv with "
+                              f"history_len >= {self.window})")
+        self.base.reset(env)
+        super().reset(env)
+        E, N = env.num_envs, env.num_agents
+        self.state = torch.full((E, N, rescue.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
+        self.state[..., rescue.MODE] = 0
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return self.state[..., rescue.MODE]
+
+    @property
+    def goal(self) -> torch.Tensor:
+        return self.state[..., rescue.GOAL]
+
+    def act(self, env) -> torch.Tensor:
+        self._check(env)
+        self.actions.copy_(self.base.act(env))
+        rescue.rescue_actions(env.maps, env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
+                              env.history, env.view_r, self.active(env), env.bfs_dist, env.bfs_queue, self.state,
+                              self.actions, env.seed, env.cfg.env.stale_steps, _replan_any(self.cfg), 1,
+                              self.repeat_count, self.window)
+        return self.actions
