@@ -258,6 +258,17 @@ class SearchEnv:
         self._build_obs()
         return self.obs
 
+    def place_agents(self, cells, step: int) -> torch.Tensor:
+        """An episode driven from outside (robots that report their own poses): the agents stand on
+        `cells` (E, N, 2) at step `step`, which enters their position history; their views refresh the
+        known map and the observation is rebuilt. No target moves, none is found or spawns."""
+        self.agent_pos.copy_(torch.as_tensor(cells, dtype=torch.int32).view_as(self.agent_pos))
+        self.step_count.fill_(int(step))
+        self.history[:, :, int(step) % self.history.shape[2]].copy_(self.agent_pos)
+        self._view(self.all_envs)
+        self._build_obs()
+        return self.obs
+
     def _bind_step(self, gpu_layout: bool | None = None) -> None:
         """The tensor arguments of the step, bound once: they are the env's own buffers, updated in
         place (load_env_state copies into them too), so only the actions change between calls.
