@@ -86,3 +86,29 @@ def test_curriculum_progress_reports_the_stage_and_refuses_a_gap(tmp_path, capsy
     _metrics(tmp_path, [10] * 4, iterations=[1, 2, 4, 5])
     with pytest.raises(SystemExit, match="row 4 has iteration 4, expected 3"):
         progress.main([str(tmp_path)])
+
+
+def test_closed_loop_table_pairs_the_loop_with_the_grid_on_the_same_maps():
+    table = _load("closed_loop_table")
+
+    def ep(index, success, steps, found, error=None):
+        return {"scenario": "beta", "agents": 2, "policy": "hct", "map_index": index, "max_steps": 250,
+                "success": success, "steps": steps, "found": found, "targets": 6, "wall_contacts": [1, 2],
+                "mission_time_s": 3.5 * steps, "sim_s": 3.5 * steps + 2, "wall_s": 0.1 * (3.5 * steps + 2),
+                "error": error}
+    episodes = [ep(0, True, 100, 6), ep(2, False, 180, 5), ep(1, True, 0, 0, error="exit status 1"),
+                dict(ep(3, True, 50, 6), max_steps=100)]                     # other max_steps: left out
+    grid = {"beta/2/hct": {"episode_steps": [90, 120, 250, 70], "episode_found": [6, 6, 4, 6],
+                           "episode_success": [True, True, False, True]}}
+    rows = table.build_table(episodes, grid, [("beta", 2, "hct"), ("alpha", 2, "hct")], 250)
+    r = rows[0]
+    assert r["maps"] == 2 and r["map_indices"] == [0, 2]                   # the failed run is not counted
+    assert r["loop_SR"] == 50.0 and r["loop_ASC"] == (100 + 250) / 2       # a failure counts max_steps
+    assert r["grid_SR"] == 50.0 and r["grid_ASC"] == (90 + 250) / 2        # the grid on maps 0 and 2 only
+    assert r["loop_found"] == 5.5 and r["grid_found"] == 5.0 and r["loop_wall_contacts"] == 3.0
+    assert (r["both_success"], r["grid_only_success"], r["loop_only_success"]) == (1, 0, 0)
+    assert abs(r["wall_per_sim_s"] - 0.1) < 1e-9
+    assert r["grid_maps_all"] == 4 and r["grid_SR_all"] == 75.0
+    assert rows[1]["maps"] == 0 and "loop_SR" not in rows[1]
+    md = table.markdown(rows)
+    assert "| beta | 2 | `hct` | 2 | 50 | 50 | 170.0 | 175.0 |" in md and "| alpha | 2 | `hct` | 0 | - |" in md
