@@ -85,6 +85,10 @@ algo:
   init_alpha: 0.2         # initial entropy temperature
   target_entropy_ratio: 0.5  # target entropy = ratio * log(4) nats per agent
   critic_warmup_steps: 0  # MASAC: gradient steps of the critics alone before the first actor step (a warm-started run, algo.init_from, sets it so the actor is not moved by an unfitted Q)
+  # hct_goal only (the goal-level policy, goal: below)
+  critic_warmup_iterations: 10  # iterations in which the critic alone learns before the actors move (the untrained actors are the planner; an unfitted critic's advantages would only push them off it)
+  prior_kl_coef: 0.05     # weight of KL(pi || the planner's distribution) in the actors' loss, decaying linearly to 0 over prior_kl_iterations
+  prior_kl_iterations: 500  # iterations over which prior_kl_coef decays to 0 (0 = no decay)
 
 network:
   conv_channels: [8, 32, 32]  # output channels of the 3x3 (stride 1), 2x2 (stride 2) and 5x5 (stride 5) convolutions (Fig. 4)
@@ -92,6 +96,14 @@ network:
   token_hidden: 64        # hidden width of the token block's MLP (over the channels of each position)
   head_hidden: 64         # width of the fully connected layer between the mixer and the actor/critic head
   mixer_blocks: 1         # number of (channel block, token block) pairs
+
+goal:                     # the goal-level policy hct_goal (hmasar_ti/policies/goal.py): each agent picks one of C candidate goals
+  candidates: 8           # C: candidate goals per decision (1..16); slot 0 is the goal the belief planner would take
+  separation: 4           # the candidates after slot 0 lie more than this many cells (Chebyshev) from every earlier one: distinct places, not one peak's neighbours
+  temperature: 0.25       # the prior logit is ln(utility) / this: the untrained policy draws goals with probability proportional to utility^(1/T), its arg-max is the planner's goal
+  hidden: 64              # width of the candidate embedding and of the attention layer over the candidates
+  heads: 4                # attention heads
+  prior_logits: true      # false: the logits are the network's alone, without the planner's utility (the ablation; the utility stays an input feature)
 
 curriculum:
   enabled: true           # false: no curriculum, every episode runs to env.max_steps (baselines)

@@ -25,16 +25,18 @@ import torch
 
 from .atomic import atomic_write
 from .config import REPO_ROOT, drop_retired, load_config, lookup
-from .network import Actor
+from .network import Actor, GoalActor
 
 FORMAT = "hmasar_ti-checkpoint"
 VERSION = 1
 MODELS_DIR = REPO_ROOT / "models"
-LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac", "imitate")
+LEARNED_POLICIES = ("hct", "happo", "happo_nc", "mappo", "masac", "imitate", "hct_goal")
+# algorithms whose actors choose goals among candidates (network.GoalActor), not moves from the observation
+GOAL_ALGOS = ("hct_goal",)
 # the paper's regime: each algorithm trained from scratch. Policy `<algo>_scratch` is `<algo>`'s network
 # read from models/<algo>_scratch_<scenario>, so both regimes sit side by side in the tables
 SCRATCH_SUFFIX = "_scratch"
-SCRATCH_POLICIES = tuple(n + SCRATCH_SUFFIX for n in LEARNED_POLICIES if n != "imitate")
+SCRATCH_POLICIES = tuple(n + SCRATCH_SUFFIX for n in LEARNED_POLICIES if n not in ("imitate",) + GOAL_ALGOS)
 
 
 def trained_algo(name: str) -> str:
@@ -44,7 +46,7 @@ def trained_algo(name: str) -> str:
 # what a policy must agree on with the environment it is evaluated in
 MATCH_KEYS = ("env.num_agents", "env.map_size")
 # the config sections a resumed run must share with the run that wrote its last.pt
-RESUME_SECTIONS = ("algo", "env", "network", "curriculum")
+RESUME_SECTIONS = ("algo", "env", "network", "curriculum", "goal", "planner")
 
 
 class CheckpointError(ValueError):
@@ -119,8 +121,9 @@ def missing_model_message(name: str, cfg: dict, models_dir: Path | None = None) 
 def actors_from_checkpoint(ckpt: dict) -> tuple[list[Actor], bool]:
     """The trained actor(s) of a checkpoint (on the CPU, eval mode) and whether they are shared."""
     actors = []
+    cls = GoalActor if ckpt["algo"] in GOAL_ALGOS else Actor
     for sd in ckpt["policy"]["actors"]:
-        actor = Actor.from_config(ckpt["config"])
+        actor = cls.from_config(ckpt["config"])
         actor.load_state_dict(sd)
         actors.append(actor.eval())
     return actors, bool(ckpt["policy"]["shared"])
@@ -129,12 +132,14 @@ def actors_from_checkpoint(ckpt: dict) -> tuple[list[Actor], bool]:
 @dataclass
 class TrainedActors:
     """The actors of a checkpoint, ready for evaluation: one per agent, or one `shared` by all
-    `num_agents` agents it was trained for; `path` is the file they came from, `meta` its meta."""
+    `num_agents` agents it was trained for; `path` is the file they came from, `meta` its meta, `config`
+    the config it was trained with."""
     actors: list[Actor]
     shared: bool
     num_agents: int
     path: str
     meta: dict = field(default_factory=dict)
+    config: dict = field(default_factory=dict)
 
 
 def load_trained_actors(name: str, path: str | os.PathLike | None, cfg: dict) -> TrainedActors:
@@ -156,7 +161,7 @@ def load_trained_actors(name: str, path: str | os.PathLike | None, cfg: dict) ->
     agents = lookup(ckpt["config"], "env.num_agents")
     if not shared and len(actors) != agents:
         raise CheckpointError(f"checkpoint {ckpt['path']} holds {len(actors)} actors for {agents} agents")
-    return TrainedActors(actors, shared, agents, ckpt["path"], ckpt.get("meta", {}))
+    return TrainedActors(actors, shared, agents, ckpt["path"], ckpt.get("meta", {}), ckpt["config"])
 
 
 # ---------------------------------------------------------------------------- fit to a config
@@ -210,8 +215,9 @@ def check_resumable(ckpt: dict, cfg: dict, run_dir: str | os.PathLike, world_siz
     for key in RESUME_SECTIONS:
         # a key added to configs/default.yaml after the run started is no difference while it keeps its
         # default (the code's behaviour before the key existed); any other change is
-        changed = [k for k in set(saved[key]) | set(cfg[key])
-                   if saved[key].get(k, defaults[key].get(k)) != cfg[key].get(k)]
+        section = saved.get(key, {})   # a section added since keeps its defaults
+        changed = [k for k in set(section) | set(cfg[key])
+                   if section.get(k, defaults[key].get(k)) != cfg[key].get(k)]
         if changed:
             raise ValueError(f"cannot resume {run_dir}: its config section {key!r} differs from this one "
                              f"in {', '.join(f'{key}.{k}' for k in sorted(changed))}")

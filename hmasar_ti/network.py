@@ -339,3 +339,66 @@ def stacked_logits(actors: Sequence[Actor], obs: torch.Tensor) -> torch.Tensor:
     x = F.relu(linear(x.reshape(N, B, 1, -1), [t.fc for t in trunks]))            # (N, B, 1, 64)
     logits = linear(x, [a.head for a in actors])                                   # (N, B, 1, 4)
     return logits.reshape(N, B, -1).transpose(0, 1)                                # (B, N, 4)
+
+
+class GoalActor(nn.Module):
+    """pi(goal | candidates) of the goal-level policy (hmasar_ti/policies/goal.py): C candidate goals, each
+    FEATURES numbers from kernels/goal_candidates.py, -> C logits.
+
+        candidates               (B, C, F)
+        embedding                (B, C, h)   Linear F -> h + ReLU, Linear h -> h + ReLU
+        + context                (B, C, h)   + Linear(masked mean of the embeddings): what the other candidates offer
+        attention                (B, C, h)   LayerNorm(x + MultiheadAttention(x, x, x)) over the valid candidates
+        correction               (B, C)      Linear h -> 1, initialised to zero
+        logits                   (B, C)      prior / temperature + correction; -inf at unused slots
+
+    The prior is the candidate's ln(utility / utility of slot 0) under the `belief` planner (feature 0), so
+    with the correction at zero the arg-max is the planner's goal and sampling draws goals with
+    probability proportional to utility^(1 / temperature): training starts from the planner.
+    `prior_logits` False leaves the prior out of the logits (the ablation: the network alone)."""
+
+    def __init__(self, features: int, hidden: int = 64, heads: int = 4, temperature: float = 0.1,
+                 prior_logits: bool = True):
+        super().__init__()
+        if not temperature > 0.0:
+            raise ValueError(f"goal.temperature = {temperature!r}; expected a number > 0")
+        self.temperature = float(temperature)
+        self.prior_logits = bool(prior_logits)
+        self.embed = nn.Sequential(layer_init(nn.Linear(features, hidden)), nn.ReLU(),
+                                   layer_init(nn.Linear(hidden, hidden)), nn.ReLU())
+        self.context = layer_init(nn.Linear(hidden, hidden), std=1.0)
+        self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.norm = nn.LayerNorm(hidden)
+        self.head = nn.Linear(hidden, 1)
+        nn.init.zeros_(self.head.weight)   # the untrained policy is the planner
+        nn.init.zeros_(self.head.bias)
+
+    @classmethod
+    def from_config(cls, cfg) -> "GoalActor":
+        from .kernels.goal_candidates import FEATURES
+        g = cfg["goal"]
+        return cls(FEATURES, int(g["hidden"]), int(g["heads"]), float(g["temperature"]), bool(g["prior_logits"]))
+
+    @staticmethod
+    def usable(mask: torch.Tensor) -> torch.Tensor:
+        """mask (B, C) bool with slot 0 made valid in rows without any valid candidate (their agent moves at
+        random whatever is chosen), so that every row is a proper distribution."""
+        return mask | (~mask.any(-1, keepdim=True) & (torch.arange(mask.shape[-1], device=mask.device) == 0))
+
+    def prior(self, feats: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """The planner's logits (B, C): prior / temperature, -inf at unused slots (mask from `usable`)."""
+        from .kernels.goal_candidates import F_PRIOR
+        return (feats[..., F_PRIOR] / self.temperature).masked_fill(~mask, float("-inf"))
+
+    def forward(self, feats: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        mask = self.usable(mask)
+        x = self.embed(feats)                                                   # (B, C, h)
+        m = mask.unsqueeze(-1).to(x.dtype)                                      # (B, C, 1)
+        ctx = (x * m).sum(1) / m.sum(1).clamp(min=1)                            # (B, h)
+        x = x + self.context(ctx).unsqueeze(1)                                  # (B, C, h)
+        att, _ = self.attention(x, x, x, key_padding_mask=~mask, need_weights=False)
+        x = self.norm(x + att)
+        correction = self.head(x).squeeze(-1).float()                           # (B, C)
+        if self.prior_logits:
+            return self.prior(feats.float(), mask) + correction
+        return correction.masked_fill(~mask, float("-inf"))

@@ -95,10 +95,13 @@ def _params(trainer) -> torch.Tensor:
 RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"],
                 # the belief teacher's tracker is planner state a resume must restore
                 "imitate+belief": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4",
-                                   "algo.teacher=belief"]}
+                                   "algo.teacher=belief"],
+                # the goal-level policy's belief and goals are state a resume must restore; its actors move
+                # from the second iteration on
+                "hct_goal": ["algo.critic_warmup_iterations=1"]}
 
 
-@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief"])
+@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief", "hct_goal"])
 def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     maps = room_maps(8, 2)
     k = 6

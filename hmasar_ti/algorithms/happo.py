@@ -79,13 +79,18 @@ class HAPPO:
         self.precision = resolve_precision(cfg.train.precision, device)
         self.team_critic = a.critic_input == "team"
         self.batched_act = a.batched_act == "stacked" or (a.batched_act == "auto" and device.type == "cuda")
-        self.actors = nn.ModuleList(Actor.from_config(cfg) for _ in range(1 if self.shared_actor else N)).to(device)
+        self.actors = nn.ModuleList(self.make_actor(cfg) for _ in range(1 if self.shared_actor else N)).to(device)
         self.critic = Critic.from_config(cfg, in_channels=2 if self.team_critic else 1).to(device)
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, eps=a.adam_eps)
         self.value_norm = ValueNorm().to(device) if a.value_norm else None
         self.iteration = 0          # updates done (imitate's beta; in the resume state)
         self.labels = None          # the teacher labelling the rollout (imitate; bind_env)
+
+    @staticmethod
+    def make_actor(cfg) -> nn.Module:
+        """One actor network (hct_goal's scores goal candidates instead)."""
+        return Actor.from_config(cfg)
 
     def bind_env(self, env) -> None:
         """Called by the trainer once the env exists (imitate binds its teacher here)."""

@@ -81,9 +81,11 @@ def belief_tables(known: ti.template(), belief: ti.template(), integral: ti.temp
 
 
 @ti.func
-def goal_gain(known: ti.template(), integral: ti.template(), state: ti.template(), e: ti.i32, cell: ti.i32,
-              radius: ti.i32) -> ti.i32:
-    """The gain of `cell` given the goals already assigned (module docstring, step 3)."""
+def gain_parts(known: ti.template(), integral: ti.template(), state: ti.template(), e: ti.i32, cell: ti.i32,
+               radius: ti.i32) -> ti.math.ivec3:
+    """The (seen, behind, open) parts of the gain of `cell` given the goals already assigned (module
+    docstring, step 3; behind and open count at frontier cells only). A teammate's goal is discounted
+    while the gain so far is positive."""
     height = known.shape[1]
     width = known.shape[2]
     stride = width + 1
@@ -91,58 +93,70 @@ def goal_gain(known: ti.template(), integral: ti.template(), state: ti.template(
     r = cell // width
     c = cell % width
     frontier = is_frontier(known, e, cell)
-    gain = window_sum(integral, e, SEEN * layer, stride, height, width, r, c, r, c, radius)
+    parts = ti.math.ivec3(window_sum(integral, e, SEEN * layer, stride, height, width, r, c, r, c, radius), 0, 0)
     if frontier:
-        gain += window_sum(integral, e, BEHIND * layer, stride, height, width, r, c, r, c, radius)
-        gain += window_sum(integral, e, OPEN * layer, stride, height, width, r, c, r, c, radius)
+        parts[BEHIND] = window_sum(integral, e, BEHIND * layer, stride, height, width, r, c, r, c, radius)
+        parts[OPEN] = window_sum(integral, e, OPEN * layer, stride, height, width, r, c, r, c, radius)
     for b in range(state.shape[1]):
         g = state[e, b, GOAL]
-        if state[e, b, ASSIGNED] and g >= 0 and gain > 0:
+        if state[e, b, ASSIGNED] and g >= 0 and parts.sum() > 0:
             gr = g // width
             gc = g % width
-            gain -= window_sum(integral, e, SEEN * layer, stride, height, width, r, c, gr, gc, radius)
+            parts[SEEN] -= window_sum(integral, e, SEEN * layer, stride, height, width, r, c, gr, gc, radius)
             if frontier and is_frontier(known, e, g):
-                gain -= window_sum(integral, e, BEHIND * layer, stride, height, width, r, c, gr, gc, radius)
-                gain -= window_sum(integral, e, OPEN * layer, stride, height, width, r, c, gr, gc, radius)
-    return gain
+                parts[BEHIND] -= window_sum(integral, e, BEHIND * layer, stride, height, width, r, c, gr, gc, radius)
+                parts[OPEN] -= window_sum(integral, e, OPEN * layer, stride, height, width, r, c, gr, gc, radius)
+    return parts
+
+
+@ti.func
+def goal_gain(known: ti.template(), integral: ti.template(), state: ti.template(), e: ti.i32, cell: ti.i32,
+              radius: ti.i32) -> ti.i32:
+    """The gain of `cell` given the goals already assigned (module docstring, step 3)."""
+    return gain_parts(known, integral, state, e, cell, radius).sum()
+
+
+@ti.func
+def goal_utility(dist: ti.template(), e: ti.i32, a: ti.i32, cell: ti.i32, gain: ti.i32, previous: ti.i32,
+                 num_agents: ti.i32, params: ti.template()) -> I64_3:
+    """(numerator, denominator, factor) of the utility of `cell` with `gain` for agent a (module docstring,
+    step 3): numerator = gain x factor, factor = 1000 (+ hysteresis for the previous goal, - rank per
+    teammate nearer by path, at least 0), denominator = path length + offset.
+    params = (radius, offset, hysteresis_milli, rank_milli).
+
+    The numerator is below 2^31 x 2^12, the denominator below 2^17, so cross products fit in 64 bits."""
+    d = dist[e, a, cell]
+    factor = 1000
+    if cell == previous:
+        factor += params[2]
+    for b in range(num_agents):   # MinPos: teammates nearer to the cell
+        db = dist[e, b, cell]
+        if b != a and 0 <= db < d:
+            factor -= params[3]
+    factor = ti.max(factor, 0)
+    return I64_3(ti.cast(gain, ti.i64) * ti.cast(factor, ti.i64), ti.cast(d + params[1], ti.i64),
+                 ti.cast(factor, ti.i64))
 
 
 @ti.func
 def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
               state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32,
               params: ti.math.ivec4) -> I64_3:
-    """(cell, utility numerator, utility denominator) of the agent's best goal; NO_CELL if none.
-    params = (radius, offset, hysteresis_milli, rank_milli).
-
-    The numerator is gain x the hysteresis and rank factors in thousandths (below 2^31 x 2^12), the
-    denominator path length + offset (below 2^17), so the cross products fit in 64 bits."""
-    radius = params[0]
-    offset = params[1]
-    hysteresis_milli = params[2]
-    rank_milli = params[3]
+    """(cell, utility numerator, utility denominator) of the agent's best goal (goal_utility); NO_CELL if
+    none. params = (radius, offset, hysteresis_milli, rank_milli)."""
     num_agents = state.shape[1]
     best = NO_CELL
     best_num = ti.i64(0)
     best_den = ti.i64(1)
     for i in range(1, reached):
         cell = queue[e, a, i]
-        gain = goal_gain(known, integral, state, e, cell, radius)
+        gain = goal_gain(known, integral, state, e, cell, params[0])
         if gain > 0:
-            d = dist[e, a, cell]
-            factor = 1000
-            if cell == previous:
-                factor += hysteresis_milli
-            for b in range(num_agents):   # MinPos: teammates nearer to the cell
-                db = dist[e, b, cell]
-                if b != a and 0 <= db < d:
-                    factor -= rank_milli
-            factor = ti.max(factor, 0)
-            num = ti.cast(gain, ti.i64) * ti.cast(factor, ti.i64)
-            den = ti.cast(d + offset, ti.i64)
-            if num > 0 and (best < 0 or num * best_den > best_num * den):
+            u = goal_utility(dist, e, a, cell, gain, previous, num_agents, params)
+            if u[0] > 0 and (best < 0 or u[0] * best_den > best_num * u[1]):
                 best = cell
-                best_num = num
-                best_den = den
+                best_num = u[0]
+                best_den = u[1]
     return I64_3(ti.cast(best, ti.i64), best_num, best_den)
 
 

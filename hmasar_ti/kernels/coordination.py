@@ -203,32 +203,49 @@ def assign_rounds(known: ti.template(), dist: ti.template(), queue: ti.template(
     agents already assigned keep their GOAL, which counts as a teammate's goal). The round's winner
     takes choose(known, dist, queue, integral, state, e, winner, goal, params, extra), the goal
     goal_of found or another (keep_goal: that one; kernels/lookahead.py re-scores the top k)."""
-    num_agents = agent_pos.shape[1]
-    for _ in range(num_agents):
-        pick = -1
-        pick_goal = NO_CELL
-        pick_num = ti.i64(0)
-        pick_den = ti.i64(1)
-        for a in range(num_agents):
-            if not state[e, a, ASSIGNED]:
-                res = goal_of(known, dist, queue, integral, state, e, a, state[e, a, REACHED], state[e, a, GOAL],
-                              params)
-                if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
-                    reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
-                    res = goal_of(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL], params)
-                goal = ti.cast(res[0], ti.i32)
-                num = res[1]
-                den = res[2]
-                if pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den)):
-                    pick = a
-                    pick_goal = goal
-                    pick_num = num
-                    pick_den = den
+    for _ in range(agent_pos.shape[1]):
+        win = round_winner(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params, goal_of)
+        pick = ti.cast(win[0], ti.i32)
+        pick_goal = ti.cast(win[1], ti.i32)
         if pick >= 0:
             if pick_goal >= 0:
                 pick_goal = choose(known, dist, queue, integral, state, e, pick, pick_goal, params, extra)
             state[e, pick, GOAL] = pick_goal
             state[e, pick, ASSIGNED] = 1
+
+
+I64_4 = ti.types.vector(4, ti.i64)
+
+
+@ti.func
+def round_winner(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+                 agent_pos: ti.template(), state: ti.template(), e: ti.i32, avoid_agents: ti.i32,
+                 params: ti.template(), goal_of: ti.template()) -> I64_4:
+    """One round of the assignment: (agent, its goal, utility numerator, denominator) of the agent without
+    a goal (ASSIGNED 0) whose best goal is best (ties to the lower index; an agent whose goal_of finds
+    none loses to any with a goal and, boxed in by teammates, plans again through them); agent -1 when
+    every agent is assigned. Writes nothing but the re-planned BFS."""
+    num_agents = agent_pos.shape[1]
+    pick = -1
+    pick_goal = NO_CELL
+    pick_num = ti.i64(0)
+    pick_den = ti.i64(1)
+    for a in range(num_agents):
+        if not state[e, a, ASSIGNED]:
+            res = goal_of(known, dist, queue, integral, state, e, a, state[e, a, REACHED], state[e, a, GOAL],
+                          params)
+            if res[0] < 0 and avoid_agents and not state[e, a, THROUGH]:
+                reached = search_through_teammates(known, dist, queue, agent_pos, state, e, a)
+                res = goal_of(known, dist, queue, integral, state, e, a, reached, state[e, a, GOAL], params)
+            goal = ti.cast(res[0], ti.i32)
+            num = res[1]
+            den = res[2]
+            if pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den)):
+                pick = a
+                pick_goal = goal
+                pick_num = num
+                pick_den = den
+    return I64_4(ti.cast(pick, ti.i64), ti.cast(pick_goal, ti.i64), pick_num, pick_den)
 
 
 @ti.func

@@ -28,7 +28,7 @@ two line-of-sight checks for each cell of the (2 radius + 1)^2 window.
 import taichi as ti
 
 from .belief import seen_from
-from .belief_search import MASS_UNIT, belief_tables, best_goal, goal_gain
+from .belief_search import MASS_UNIT, belief_tables, best_goal, goal_gain, goal_utility
 from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, NEIGHBOURS, U8_1, WALL, copied_in
 from .coordination import ASSIGNED, GOAL, REACHED, assign_rounds, search_from_agent, step_towards_goals
 from .paths import NO_CELL
@@ -93,10 +93,6 @@ def rollout_goal(known: ti.template(), belief: ti.template(), dist: ti.template(
                  previous: ti.i32, params: ti.template(), rollout_params: ti.template()) -> ti.i32:
     """The agent's goal: its top-k goals by belief_search's utility, re-scored by the rollout (module
     docstring); NO_CELL if none."""
-    radius = params[0]
-    offset = params[1]
-    hysteresis_milli = params[2]
-    rank_milli = params[3]
     k = rollout_params[0]
     steps = rollout_params[1]
     unknown_milli = rollout_params[2]
@@ -107,21 +103,13 @@ def rollout_goal(known: ti.template(), belief: ti.template(), dist: ti.template(
     factors = I64_K([0] * MAX_K)
     for i in range(1, reached):
         cell = queue[e, a, i]
-        gain = goal_gain(known, integral, state, e, cell, radius)
+        gain = goal_gain(known, integral, state, e, cell, params[0])
         if gain > 0:
-            d = dist[e, a, cell]
-            factor = 1000
-            if cell == previous:
-                factor += hysteresis_milli
-            for b in range(num_agents):   # MinPos: teammates nearer to the cell
-                db = dist[e, b, cell]
-                if b != a and 0 <= db < d:
-                    factor -= rank_milli
-            factor = ti.max(factor, 0)
+            u = goal_utility(dist, e, a, cell, gain, previous, num_agents, params)
             x_cell = ti.cast(cell, ti.i64)
-            x_num = ti.cast(gain, ti.i64) * ti.cast(factor, ti.i64)
-            x_den = ti.cast(d + offset, ti.i64)
-            x_factor = ti.cast(factor, ti.i64)
+            x_num = u[0]
+            x_den = u[1]
+            x_factor = u[2]
             if x_num > 0:
                 # insert into the sorted top k (a strictly larger utility moves ahead: ties keep BFS order)
                 moving = 0   # once x is in, every later entry moves one slot down
@@ -137,7 +125,7 @@ def rollout_goal(known: ti.template(), belief: ti.template(), dist: ti.template(
         best_den = ti.i64(1)
         for s in ti.static(range(MAX_K)):
             if s < k and cells[s] >= 0:
-                mass = rollout_mass(known, belief, dist, e, a, ti.cast(cells[s], ti.i32), steps, radius,
+                mass = rollout_mass(known, belief, dist, e, a, ti.cast(cells[s], ti.i32), steps, params[0],
                                     unknown_milli)
                 num = nums[s] + mass * factors[s]
                 if num * best_den > best_num * dens[s]:

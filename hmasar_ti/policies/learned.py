@@ -1,6 +1,7 @@
 """Learned policies: a network's logits turned into actions by the counter-based sampler."""
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Callable
 
@@ -8,8 +9,8 @@ import torch
 
 from ..kernels import sampling
 
-from ..checkpoint import load_trained_actors
-from ..config import Config, lookup
+from ..checkpoint import GOAL_ALGOS, load_trained_actors, trained_algo
+from ..config import Config, _wrap, lookup
 from ..network import NUM_ACTIONS, Actor
 from .base import Policy, PolicyError
 
@@ -85,6 +86,14 @@ def load_learned(name: str, path: str | Path | None, cfg: Config, greedy: bool =
     checkpoint was trained by another algorithm, or for another agent count or map size than `cfg`
     asks for."""
     trained = load_trained_actors(name, path, cfg)
+    if trained_algo(name) in GOAL_ALGOS:   # goal choices (policies/goal.py), with the planner it was trained on
+        from .goal import GoalPolicy
+        rounds_cfg = copy.deepcopy(cfg)
+        for section in ("planner", "goal"):
+            rounds_cfg[section] = _wrap(copy.deepcopy(trained.config[section]))
+        policy = GoalPolicy(rounds_cfg, trained.actors, trained.num_agents, name=name, source=trained.path)
+        policy.meta = trained.meta
+        return policy
     policy = LearnedPolicy(cfg, logits_function(trained.actors, trained.shared), trained.num_agents, name=name,
                            source=trained.path, greedy=greedy, temperature=float(lookup(cfg, "eval.temperature")))
     policy.meta = trained.meta
