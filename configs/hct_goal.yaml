@@ -18,11 +18,11 @@ algo:
   value_norm: true
   entropy_coef: 0.0       # the temperature of the prior already spreads the choices; a bonus would push them to uniform over candidates
   max_grad_norm: 10.0
-  lr: 3.0e-4
+  lr: 5.0e-4
   critic_lr: 5.0e-4
   adam_eps: 1.0e-5
   ppo_epochs: 5
-  minibatch_size: 0
+  minibatch_size: 512     # 4 gradient steps per epoch over the 2,048-sample rollout: the zero-initialised correction moves within a session
   critic_input: team      # V(s) of the team state on the team reward (a centralised critic)
   normalize_advantages: true
   rollout_steps: 32

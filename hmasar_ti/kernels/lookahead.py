@@ -29,9 +29,9 @@ import taichi as ti
 
 from .belief import seen_from
 from .belief_search import MASS_UNIT, belief_tables, best_goal, goal_gain, goal_utility
-from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, NEIGHBOURS, U8_1, WALL, copied_in
+from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, U8_1, WALL, copied_in
 from .coordination import ASSIGNED, GOAL, REACHED, assign_rounds, search_from_agent, step_towards_goals
-from .paths import NO_CELL
+from .paths import NO_CELL, step_back
 
 MAX_K = 8                               # the most candidates a rollout scores (planner.lookahead_k)
 I64_K = ti.types.vector(MAX_K, ti.i64)
@@ -70,18 +70,10 @@ def rollout_mass(known: ti.template(), belief: ti.template(), dist: ti.template(
     total = ti.i64(0)
     cur = goal
     while d > 0:
-        r = cur // width
-        c = cur % width
-        nxt = -1
-        for n in ti.static(range(4)):
-            nr = r + NEIGHBOURS[n][0]
-            nc = c + NEIGHBOURS[n][1]
-            if nxt < 0 and 0 <= nr < height and 0 <= nc < width:
-                if dist[e, a, nr * width + nc] == d - 1:
-                    nxt = nr * width + nc
+        nxt = step_back(dist, e, a, width, height, cur, d)
         if d <= m:
-            total += view_mass(known, belief, e, r, c, nxt // width, nxt % width, goal // width, goal % width,
-                               radius, unknown_milli)
+            total += view_mass(known, belief, e, cur // width, cur % width, nxt // width, nxt % width, goal // width,
+                               goal % width, radius, unknown_milli)
         cur = nxt
         d -= 1
     return total

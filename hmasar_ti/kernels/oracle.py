@@ -22,44 +22,11 @@ With no active target the actions are `belief`'s exactly.
 import taichi as ti
 
 from .belief_search import belief_tables, best_goal
-from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, NEIGHBOURS, U8_1, U8_3, copied_in
+from .common import F32_3, I32_1, I32_2, I32_3, I8_3, U8_1, U8_3, copied_in
 from .coordination import ASSIGNED, GOAL, assign_rounds, keep_goal, search_from_agent, step_towards_goals
-from .paths import BLOCKED, first_step
+from .paths import first_step, grid_bfs
 
 NO_TARGET = -1
-
-
-@ti.func
-def true_bfs(maps: ti.template(), m: ti.i32, dist: ti.template(), queue: ti.template(), e: ti.i32, a: ti.i32,
-             src: ti.i32, agent_pos: ti.template(), avoid_agents: ti.i32):
-    """Distances from `src` over the free cells of map m into dist[e, a, :] (-1 unreached), the cells
-    of environment e's other agents not entered with avoid_agents (dist BLOCKED)."""
-    height = maps.shape[1]
-    width = maps.shape[2]
-    for i in range(height * width):
-        dist[e, a, i] = -1
-    if avoid_agents:
-        for b in range(agent_pos.shape[1]):
-            if b != a:
-                dist[e, a, agent_pos[e, b, 0] * width + agent_pos[e, b, 1]] = BLOCKED
-    dist[e, a, src] = 0
-    queue[e, a, 0] = src
-    head = 0
-    tail = 1
-    while head < tail:
-        cur = queue[e, a, head]
-        head += 1
-        r = cur // width
-        c = cur % width
-        for n in ti.static(range(4)):
-            nr = r + NEIGHBOURS[n][0]
-            nc = c + NEIGHBOURS[n][1]
-            if 0 <= nr < height and 0 <= nc < width:
-                nxt = nr * width + nc
-                if maps[m, nr, nc] == FREE and dist[e, a, nxt] == -1:
-                    dist[e, a, nxt] = dist[e, a, cur] + 1
-                    queue[e, a, tail] = nxt
-                    tail += 1
 
 
 @ti.func
@@ -135,9 +102,9 @@ def oracle_actions(maps: U8_3, known: I8_3, belief: F32_3, target_pos: I32_3, st
             if any_target:
                 m = episode[e] % maps.shape[0]
                 src = agent_pos[e, a, 0] * width + agent_pos[e, a, 1]
-                true_bfs(maps, m, tdist, tqueue, e, a, src, agent_pos, avoid_agents)
+                grid_bfs(maps, m, tdist, tqueue, e, a, src, -1, 0, agent_pos, e, avoid_agents, 0)
                 if avoid_agents and not reaches_a_target(tdist, target_pos, e, a, width):
-                    true_bfs(maps, m, tdist, tqueue, e, a, src, agent_pos, 0)
+                    grid_bfs(maps, m, tdist, tqueue, e, a, src, -1, 0, agent_pos, e, 0, 0)
     for e in range(actions.shape[0]):
         if active[e]:
             pair_targets(tdist, target_pos, chase, e, width)

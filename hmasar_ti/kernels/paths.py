@@ -73,8 +73,17 @@ def bfs_search(known: ti.template(), e: ti.i32, dist: ti.template(), queue: ti.t
     `stop_at_frontier`, once the first frontier cell is dequeued. Returns (cells reached, the
     first frontier cell dequeued or NO_CELL); BFS order makes that frontier a nearest one, ties
     going to the earlier cell in the visit order (neighbours expanded up, down, left, right)."""
-    width = known.shape[2]
-    height = known.shape[1]
+    return grid_bfs(known, e, dist, queue, s0, s1, src, stop_at, stop_at_frontier, agent_pos, e, avoid_agents, 1)
+
+
+@ti.func
+def grid_bfs(grid: ti.template(), g: ti.i32, dist: ti.template(), queue: ti.template(), s0: ti.i32, s1: ti.i32,
+             src: ti.i32, stop_at: ti.i32, stop_at_frontier: ti.i32, agent_pos: ti.template(), e: ti.i32,
+             avoid_agents: ti.i32, find_frontier: ti.template()) -> ti.math.ivec2:
+    """`bfs_search` over the FREE cells of grid[g] (a known map, or a true map of walls: kernels/oracle.py),
+    environment e's agents blocked with avoid_agents; the frontier is looked for only with find_frontier."""
+    width = grid.shape[2]
+    height = grid.shape[1]
     for i in range(height * width):
         dist[s0, s1, i] = -1
     if avoid_agents:
@@ -89,10 +98,11 @@ def bfs_search(known: ti.template(), e: ti.i32, dist: ti.template(), queue: ti.t
     while head < tail:
         cur = queue[s0, s1, head]
         head += 1
-        if frontier < 0 and cur != src and is_frontier(known, e, cur):
-            frontier = cur
-            if stop_at_frontier:
-                break
+        if ti.static(find_frontier):
+            if frontier < 0 and cur != src and is_frontier(grid, g, cur):
+                frontier = cur
+                if stop_at_frontier:
+                    break
         if cur == stop_at:
             break
         r = cur // width
@@ -102,11 +112,28 @@ def bfs_search(known: ti.template(), e: ti.i32, dist: ti.template(), queue: ti.t
             nc = c + NEIGHBOURS[n][1]
             if 0 <= nr < height and 0 <= nc < width:
                 nxt = nr * width + nc
-                if known[e, nr, nc] == FREE and dist[s0, s1, nxt] == -1:
+                if grid[g, nr, nc] == FREE and dist[s0, s1, nxt] == -1:
                     dist[s0, s1, nxt] = dist[s0, s1, cur] + 1
                     queue[s0, s1, tail] = nxt
                     tail += 1
     return ti.math.ivec2(tail, frontier)
+
+
+@ti.func
+def step_back(dist: ti.template(), s0: ti.i32, s1: ti.i32, width: ti.i32, height: ti.i32, cur: ti.i32,
+              d: ti.i32) -> ti.i32:
+    """The first neighbour (up, down, left, right) of `cur`, d steps from the BFS root of dist[s0, s1, :],
+    that is d - 1 steps from it: one step back along a shortest path (-1 at the root)."""
+    r = cur // width
+    c = cur % width
+    nxt = -1
+    for n in ti.static(range(4)):
+        nr = r + NEIGHBOURS[n][0]
+        nc = c + NEIGHBOURS[n][1]
+        if nxt < 0 and 0 <= nr < height and 0 <= nc < width:
+            if dist[s0, s1, nr * width + nc] == d - 1:
+                nxt = nr * width + nc
+    return nxt
 
 
 @ti.func
@@ -124,16 +151,7 @@ def first_step(dist: ti.template(), s0: ti.i32, s1: ti.i32, width: ti.i32, heigh
     if d >= 1:
         cur = goal
         while d > 1:
-            r = cur // width
-            c = cur % width
-            nxt = -1
-            for n in ti.static(range(4)):
-                nr = r + NEIGHBOURS[n][0]
-                nc = c + NEIGHBOURS[n][1]
-                if nxt < 0 and 0 <= nr < height and 0 <= nc < width:
-                    if dist[s0, s1, nr * width + nc] == d - 1:
-                        nxt = nr * width + nc
-            cur = nxt
+            cur = step_back(dist, s0, s1, width, height, cur, d)
             d -= 1
         dr = cur // width - src // width
         dc = cur % width - src % width

@@ -7,7 +7,7 @@ per-environment choice depends on that environment's state and on (seed, episode
 alone, so results do not depend on the batch size.
 
 The package: `base` (the interface, the registry), `planners`, `bounds` (privileged planners),
-`learned`; this module imports them and holds `make_policy`.
+`learned`, `goal` (the goal-level policy); this module imports them and holds `make_policy`.
 
 Registered planners (`POLICIES`, `make_policy(name, cfg)`):
 
@@ -51,7 +51,9 @@ policies by default and planners only on request.
 
 Learned policies: `load_learned(name, path, cfg)` is a `LearnedPolicy` around the actors that
 `hmasar_ti.checkpoint.load_trained_actors` reads from a checkpoint; `make_policy(name, cfg, path)`
-goes through it for every name that is not a planner.
+goes through it for every name that is not a planner. For `hct_goal` it is a `GoalPolicy`
+(policies/goal.py): each agent picks one of a few candidate goals, scored by the `belief` planner's
+utility plus a learned correction, and walks the shortest path there (docs/goal-policy.md).
 """
 from __future__ import annotations
 
