@@ -89,6 +89,7 @@ algo:
   critic_warmup_iterations: 10  # iterations in which the critic alone learns before the actors move (the untrained actors are the planner; an unfitted critic's advantages would only push them off it)
   prior_kl_coef: 0.05     # weight of KL(pi || the planner's distribution) in the actors' loss, decaying linearly to 0 over prior_kl_iterations
   prior_kl_iterations: 500  # iterations over which prior_kl_coef decays to 0 (0 = no decay)
+  goal_imitation_iterations: 0  # the first this-many iterations the actors imitate the planner's goal choice (DAgger) instead of HCT's update: the warm start of goal.prior_logits false
 
 network:
   conv_channels: [8, 32, 32]  # output channels of the 3x3 (stride 1), 2x2 (stride 2) and 5x5 (stride 5) convolutions (Fig. 4)

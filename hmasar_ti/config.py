@@ -201,6 +201,7 @@ VALIDATORS: dict[str, Callable[[Any], str | None]] = {
     "algo.critic_warmup_iterations": _int_range(0),
     "algo.prior_kl_coef": _float_range(0.0),
     "algo.prior_kl_iterations": _int_range(0),
+    "algo.goal_imitation_iterations": _int_range(0),
     "goal.candidates": _int_range(1, 16),
     "goal.separation": _int_range(0, MAX_MAP_SIZE),
     "goal.temperature": _float_range(0.0, open_lo=True),

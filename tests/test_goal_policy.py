@@ -188,3 +188,16 @@ def test_a_checkpoint_for_another_team_or_algorithm_is_refused(tmp_path):
         load_learned("hct_goal", tmp_path / "model.pt", make_cfg("env.num_agents=3"))
     with pytest.raises(CheckpointError, match="trained with algo 'hct_goal'"):
         load_learned("hct", tmp_path / "model.pt", cfg)
+
+
+def test_the_network_without_the_prior_learns_to_imitate_the_planner(tmp_path):
+    """The ablation's warm start (goal.prior_logits false, algo.goal_imitation_iterations): DAgger on slot 0,
+    belief's goal, takes the arg-max agreement from where a random network starts to nearly all."""
+    from hmasar_ti.trainer import Trainer
+    cfg = make_cfg("algo.name=hct_goal", "goal.prior_logits=false", "algo.goal_imitation_iterations=8",
+                   "train.num_envs=8", "algo.rollout_steps=16", "algo.minibatch_size=32", "train.total_steps=1024",
+                   "train.progress=false", "curriculum.enabled=false", "maps.source=generated:8:0",
+                   "env.max_steps=60", "algo.lr=0.001")
+    rows = Trainer(cfg, tmp_path / "run").run()
+    accuracy = [r["imitation_accuracy"] for r in rows]
+    assert len(accuracy) == 8 and accuracy[-1] > accuracy[0] and accuracy[-1] >= 0.95, accuracy

@@ -10,7 +10,11 @@ Per iteration, read top to bottom:
   1. GAE on the team reward with the team critic V(s) (HAPPO.advantages; algo.critic_input: team, the
      shared map with every agent marked and the share of the step limit used) -> A(s, a), normalised.
   2. For the first algo.critic_warmup_iterations iterations the critic alone learns: the untrained
-     actors are the planner, and an unfitted critic's advantages would only push them off it.
+     actors are the planner, and an unfitted critic's advantages would only push them off it. With
+     algo.goal_imitation_iterations = K > 0 the actors instead learn, for the first K iterations, to
+     imitate the planner's choice (slot 0, belief's goal) on the states their own rollouts visit
+     (DAgger): the warm start of the network without the planner's utility in its logits
+     (goal.prior_logits: false), the ablation of docs/goal-policy.md.
   3. A fresh random agent order; for the m-th agent in it (eq. 10):
         M = factor * A
         ppo_epochs passes of minibatches on L^policy (eq. 9) - c_ent H(pi) + c_kl KL(pi || pi_planner)
@@ -92,7 +96,8 @@ class HCTGoal(HAPPO):
     # ------------------------------------------------------------------ update
     def diagnostics(self) -> Diagnostics:
         d = super().diagnostics()
-        return Diagnostics(list(d.index) + ["prior_kl", "prior_kl_coef"], self.device)
+        return Diagnostics(list(d.index) + ["prior_kl", "prior_kl_coef", "imitation_loss", "imitation_accuracy"],
+                           self.device)
 
     def prior_kl_coef(self) -> float:
         a = self.cfg.algo
@@ -103,7 +108,9 @@ class HCTGoal(HAPPO):
     def update(self, buf: Rollout) -> dict[str, float]:
         diag = self.diagnostics()
         x = self.advantages(buf, diag)                                              # 1.
-        if self.iteration >= self.cfg.algo.critic_warmup_iterations:                # 2.
+        if self.iteration < self.cfg.algo.goal_imitation_iterations:                # 2.
+            self.imitate_planner(diag)
+        elif self.iteration >= self.cfg.algo.critic_warmup_iterations:
             self.update_goal_actors(x["adv"], diag)                                 # 3.
         self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag)  # 4.
         self.iteration += 1
@@ -155,6 +162,32 @@ class HCTGoal(HAPPO):
                 new_logp = logp_all.gather(-1, choice[:, m].unsqueeze(-1)).squeeze(-1)  # (B,) after the update
                 factor = update_factor(factor, new_logp, old_logp[:, m])
         diag.add("factor_std", factor.std(correction=0))
+
+    def imitate_planner(self, diag: Diagnostics) -> None:
+        """Step 2's imitation: each actor's cross-entropy to slot 0, belief's goal, on the rows where its
+        agent had a candidate; ppo_epochs passes of minibatches."""
+        a = self.cfg.algo
+        T, E, N, C, F = self.feats.shape
+        B = T * E
+        feats, mask = self.feats.view(B, N, C, F), self.mask.view(B, N, C)
+        for m in range(N):
+            actor, opt = self.actors[m], self.actor_opts[m]
+            for _ in range(a.ppo_epochs):
+                for mb in self._minibatches(B):
+                    f, k = feats[mb, m], mask[mb, m]
+
+                    def loss_of(s: int, e: int, f=f, k=k) -> torch.Tensor:
+                        with self.autocast():
+                            logp_all, _ = goal_log_probs(actor, f[s:e], k[s:e])
+                        has = k[s:e, 0].float()                                         # (c,) a goal to copy
+                        loss = -(logp_all[:, 0] * has).sum() / has.sum().clamp(min=1)
+                        with torch.no_grad():
+                            diag.add("imitation_loss", loss)
+                            diag.add("imitation_accuracy", ((logp_all.argmax(-1) == 0).float() * has).sum()
+                                     / has.sum().clamp(min=1))
+                        return loss
+
+                    diag.add(f"grad_norm_actor_{m}", self._accumulated_step(opt, actor, mb.numel(), loss_of))
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
