@@ -44,7 +44,6 @@ algo:
   critic_lr: 0.0005
   adam_eps: 1.0e-05
   ppo_epochs: 5
-  num_minibatches: 1
   minibatch_size: 0
   micro_batch: 512
   critic_input: team
@@ -59,8 +58,6 @@ algo:
   value_norm: true
   team_reward: false
   finish_bonus: 0.0
-  kickstart_coef: 0.0
-  kickstart_decay: 0
   teacher: coordinated
   teacher_decay: 20
   teacher_floor: 0.0
@@ -150,3 +147,20 @@ planner:
   belief_explore: 0.03
   belief_hysteresis: 0.2
   belief_rank_cost: 0.0
+  lookahead_k: 4
+  lookahead_steps: 16
+ros:
+  control_hz: 20.0
+  reach_tolerance_m: 0.05
+  late_wait_s: 3.0
+  detections_topic: detections
+  known_map_topic: /team/known_map
+  step_topic: /team/step
+  master_timeout_s: 5.0
+  map_timeout_s: 30.0
+  odom_timeout_s: 30.0
+  startup_timeout_s: 300.0
+  command_timeout_s: 10.0
+  wheel_ramp: gazebo
+  trajectory_hz: 10.0
+  torch_threads: 1
