@@ -81,11 +81,12 @@ def _plain(node: Any) -> Any:
     return node
 
 
-def _wrap(node: Any) -> Any:
+def as_config(node: Any) -> Any:
+    """A plain nested dict (a checkpoint's config) as a Config whose dicts read by attribute."""
     if isinstance(node, dict):
-        return Config({k: _wrap(v) for k, v in node.items()})
+        return Config({k: as_config(v) for k, v in node.items()})
     if isinstance(node, list):
-        return [_wrap(v) for v in node]
+        return [as_config(v) for v in node]
     return node
 
 
@@ -436,7 +437,7 @@ def load_config(path: str | os.PathLike | Iterable[str | os.PathLike] | None = N
         _merge(cfg, _nest(key, value), defaults, f"override {text!r}", defaults)
         sources.append(text)
     _validate(cfg, "after merging " + (", ".join(sources) if sources else "defaults"))
-    return _wrap(cfg)
+    return as_config(cfg)
 
 
 def save_config(cfg: dict, path: str | os.PathLike) -> None:

@@ -10,7 +10,7 @@ import torch
 from ..kernels import sampling
 
 from ..checkpoint import GOAL_ALGOS, load_trained_actors, trained_algo
-from ..config import Config, _wrap, lookup
+from ..config import Config, as_config, lookup
 from ..network import NUM_ACTIONS, Actor
 from .base import Policy, PolicyError
 
@@ -90,7 +90,7 @@ def load_learned(name: str, path: str | Path | None, cfg: Config, greedy: bool =
         from .goal import GoalPolicy
         rounds_cfg = copy.deepcopy(cfg)
         for section in ("planner", "goal"):
-            rounds_cfg[section] = _wrap(copy.deepcopy(trained.config[section]))
+            rounds_cfg[section] = as_config(copy.deepcopy(trained.config[section]))
         policy = GoalPolicy(rounds_cfg, trained.actors, trained.num_agents, name=name, source=trained.path)
         policy.meta = trained.meta
         return policy
