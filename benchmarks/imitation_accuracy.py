@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 import torch  # noqa: E402
 
 from hmasar_ti.checkpoint import actors_from_checkpoint, load_checkpoint  # noqa: E402
-from hmasar_ti.config import Config, _wrap  # noqa: E402
+from hmasar_ti.config import Config, as_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import load_maps  # noqa: E402
 from hmasar_ti.policies import logits_function, make_policy  # noqa: E402
@@ -85,7 +85,7 @@ def main() -> int:
     args = p.parse_args()
     torch.set_num_threads(1)
     ckpt = load_checkpoint(args.checkpoint)
-    cfg = _wrap({**ckpt["config"], "device": "cpu"})
+    cfg = as_config({**ckpt["config"], "device": "cpu"})
     if args.scenario:
         cfg.env["scenario"] = args.scenario
     maps = load_maps(args.maps, cfg.env.map_size, cfg.maps.largest_region)
