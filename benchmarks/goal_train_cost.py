@@ -113,7 +113,8 @@ def main(argv=None) -> int:
     print(f"hct_goal / hct steps/s: {results[1]['median']['steps_per_s'] / results[0]['median']['steps_per_s']:.2f}")
     if args.out:
         from hmasar_ti.atomic import atomic_write_text
-        atomic_write_text(args.out, json.dumps({"argv": sys.argv[1:], "maps": maps, "results": results}, indent=1))
+        shown = maps.replace(str(ROOT.parent), "..")   # the maps as the repository names them, not this machine's path
+        atomic_write_text(args.out, json.dumps({"argv": sys.argv[1:], "maps": shown, "results": results}, indent=1))
     return 0
 
 
