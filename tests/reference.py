@@ -242,3 +242,26 @@ class ReferenceEpisode:
                 o[cell] = value
             out.append(o)
         return np.stack(out)
+
+
+# ---------------------------------------------------------------- the known map's BFS and frontier (planners)
+def py_bfs(known, src, blocked=()):
+    h, w = known.shape
+    dist = np.full((h, w), -1, int)
+    dist[src] = 0
+    q = deque([src])
+    while q:
+        r, c = q.popleft()
+        for dr, dc in MOVES:
+            n = (r + dr, c + dc)
+            if 0 <= n[0] < h and 0 <= n[1] < w and known[n] == 0 and dist[n] < 0 and n not in blocked:
+                dist[n] = dist[r, c] + 1
+                q.append(n)
+    return dist
+
+
+def py_is_frontier(known, cell):
+    r, c = cell
+    h, w = known.shape
+    return known[cell] == 0 and any(0 <= r + dr < h and 0 <= c + dc < w and known[r + dr, c + dc] == -1
+                                    for dr, dc in MOVES)

@@ -3,13 +3,11 @@ untrained it is the belief planner, its candidates and features agree with a pla
 commit only candidates the mask allows, and bad settings and checkpoints are clear errors."""
 from __future__ import annotations
 
-from collections import deque
-
-import numpy as np
 import pytest
 import torch
 
 from conftest import make_cfg
+from reference import py_bfs, py_is_frontier
 from hmasar_ti import load_maps
 from hmasar_ti.checkpoint import CheckpointError, export_model, load_checkpoint
 from hmasar_ti.config import ConfigError
@@ -18,29 +16,6 @@ from hmasar_ti.kernels import goal_candidates as gc
 from hmasar_ti.network import GoalActor
 from hmasar_ti.policies import BeliefPolicy, PolicyError, load_learned, make_policy
 from hmasar_ti.policies.goal import GoalPolicy, GoalRounds
-
-MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
-
-
-def py_bfs(known, src, blocked=()):
-    h, w = known.shape
-    dist = np.full((h, w), -1, int)
-    dist[src] = 0
-    q = deque([src])
-    while q:
-        r, c = q.popleft()
-        for dr, dc in MOVES:
-            n = (r + dr, c + dc)
-            if 0 <= n[0] < h and 0 <= n[1] < w and known[n] == 0 and dist[n] < 0 and n not in blocked:
-                dist[n] = dist[r, c] + 1
-                q.append(n)
-    return dist
-
-
-def py_is_frontier(known, r, c):
-    h, w = known.shape
-    return known[r, c] == 0 and any(0 <= r + dr < h and 0 <= c + dc < w and known[r + dr, c + dc] == -1
-                                    for dr, dc in MOVES)
 
 
 def untrained_actors(cfg, n):
@@ -128,7 +103,7 @@ def test_candidates_and_features_agree_with_a_plain_python_bfs():
                     assert f[gc.F_DIST] == pytest.approx(dist_a[y, x] / S)
                     others = [team[b][y, x] for b in range(N) if b != a and team[b][y, x] >= 0]
                     assert f[gc.F_TEAM_DIST] == pytest.approx(min(others) / S if others else 2.0)
-                    assert f[gc.F_FRONTIER] == float(py_is_frontier(known[e], y, x))
+                    assert f[gc.F_FRONTIER] == float(py_is_frontier(known[e], (y, x)))
                     assert f[gc.F_PRIOR] <= 0.0 and (s > 0 or f[gc.F_PRIOR] == 0.0)
                     assert f[gc.F_ROUND] == pytest.approx(r / N)
                     assert f[gc.F_TIME] == pytest.approx(now[e] / cfg.env.max_steps)

@@ -1,11 +1,11 @@
 """Planning kernels and policies: BFS against plain Python, the frontier walk, the rescue re-planning
 rule, the hybrid switch, coordination, and counter-based sampling."""
-from collections import deque
 
 import numpy as np
 import pytest
 import torch
 from conftest import grid, make_cfg, mapset, place_agents
+from reference import py_bfs, py_is_frontier
 
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.policies import (POLICIES, FrontierPolicy, Hybrid, Policy, PolicyError, RescuePolicy, make_policy)
@@ -16,28 +16,6 @@ MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
 
 
 # ---------------------------------------------------------------- plain-Python references
-def py_bfs(known, src, blocked=()):
-    h, w = known.shape
-    dist = np.full((h, w), -1, int)
-    dist[src] = 0
-    q = deque([src])
-    while q:
-        r, c = q.popleft()
-        for dr, dc in MOVES:
-            n = (r + dr, c + dc)
-            if 0 <= n[0] < h and 0 <= n[1] < w and known[n] == 0 and dist[n] < 0 and n not in blocked:
-                dist[n] = dist[r, c] + 1
-                q.append(n)
-    return dist
-
-
-def py_is_frontier(known, cell):
-    r, c = cell
-    h, w = known.shape
-    return known[cell] == 0 and any(0 <= r + dr < h and 0 <= c + dc < w and known[r + dr, c + dc] == -1
-                                    for dr, dc in MOVES)
-
-
 def random_known(rng, E, S, N):
     known = rng.choice(np.array([-1, 0, 1], np.int8), size=(E, S, S), p=[0.3, 0.5, 0.2])
     pos = np.zeros((E, N, 2), np.int32)

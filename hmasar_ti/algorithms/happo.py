@@ -290,22 +290,29 @@ class HAPPO:
         if agent is not None:
             diag.add(f"grad_norm_actor_{agent}", norm)
 
+    def agent_order(self, N: int) -> list[int]:
+        """The order of the sequential update: 0..N-1 with algo.fixed_order, else a fresh random one (under
+        torchrun rank 0's, so every rank updates the same agent)."""
+        if self.cfg.algo.fixed_order:
+            return list(range(N))
+        order = torch.randperm(N, generator=self.gen, device=self.device).tolist()
+        return order if self.world is None else self.world.broadcast(order)
+
+    @staticmethod
+    def note_factor(diag: Diagnostics, pos: int, factor: torch.Tensor) -> None:
+        """The eq. 10 factor's mean and spread before the update of the pos-th agent in the order."""
+        diag.add(f"factor_mean_pos_{pos}", factor.mean())
+        diag.add(f"factor_std_pos_{pos}", factor.std(correction=0))
+
     def update_actors(self, obs: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
                       adv: torch.Tensor, diag: Diagnostics | None = None) -> Diagnostics:
         """Sequential update (3.). obs (B, N, S, S), actions (B, N), old_logp (B, N), adv (B, N)."""
         a = self.cfg.algo
         diag = diag if diag is not None else self.diagnostics()
         B, N = actions.shape
-        if a.fixed_order:
-            order = list(range(N))
-        else:
-            order = torch.randperm(N, generator=self.gen, device=self.device).tolist()  # a fresh order
-            if self.world is not None:
-                order = self.world.broadcast(order)            # torchrun: every rank updates the same agent
         factor = torch.ones(B, device=self.device)                   # (B,) empty product for the first agent
-        for pos, m in enumerate(order):
-            diag.add(f"factor_mean_pos_{pos}", factor.mean())
-            diag.add(f"factor_std_pos_{pos}", factor.std(correction=0))
+        for pos, m in enumerate(self.agent_order(N)):
+            self.note_factor(diag, pos, factor)
             actor, opt = self.actors[m], self.actor_opts[m]
             for _ in range(a.ppo_epochs):
                 for mb in self._minibatches(B):

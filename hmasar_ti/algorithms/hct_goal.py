@@ -125,13 +125,9 @@ class HCTGoal(HAPPO):
         choice, old_logp = self.choice.view(B, N), self.logp.view(B, N)
         kl_coef = self.prior_kl_coef()
         diag.add("prior_kl_coef", kl_coef)
-        order = list(range(N)) if a.fixed_order else torch.randperm(N, generator=self.gen, device=self.device).tolist()
-        if self.world is not None and not a.fixed_order:
-            order = self.world.broadcast(order)
         factor = torch.ones(B, device=self.device)
-        for pos, m in enumerate(order):
-            diag.add(f"factor_mean_pos_{pos}", factor.mean())
-            diag.add(f"factor_std_pos_{pos}", factor.std(correction=0))
+        for pos, m in enumerate(self.agent_order(N)):
+            self.note_factor(diag, pos, factor)
             actor, opt = self.actors[m], self.actor_opts[m]
             for _ in range(a.ppo_epochs):
                 for mb in self._minibatches(B):
