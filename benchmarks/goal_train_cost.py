@@ -55,7 +55,7 @@ def measure(algo: str, args, maps: str) -> dict:
                       [f"maps.source={maps}", "train.progress=false", f"train.torch_threads={args.threads}",
                        f"env.num_agents={args.agents}", "curriculum.enabled=false",
                        "train.checkpoint_every=1000000", "train.plot_every=1000000",
-                       "algo.critic_warmup_iterations=0"])
+                       "algo.goal.critic_warmup_iterations=0"])
     timers: dict = defaultdict(float)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, Path(tmp) / "run")

@@ -38,7 +38,7 @@ def run(cfg: Config, maps, logits_fn, learner_acts: bool, steps: int, seed: int)
     env = SearchEnv(cfg, maps, E, seed=seed, device="cpu")
     env.reset()
     env.set_step_limits(steps, steps)
-    teacher = make_policy(cfg.algo.teacher, cfg, hybrid=False)
+    teacher = make_policy(cfg.algo.imitation.teacher, cfg, hybrid=False)
     teacher.reset(env)
     N, S = env.num_agents, env.map_size
     moves = torch.zeros((E, N, 4), dtype=torch.uint8)
@@ -98,7 +98,7 @@ def main() -> int:
             return raw(obs).float()
 
     out = {"checkpoint": ckpt["path"], "maps": args.maps, "scenario": cfg.env.scenario,
-           "env_steps": ckpt.get("meta", {}).get("env_steps"), "teacher": cfg.algo.teacher}
+           "env_steps": ckpt.get("meta", {}).get("env_steps"), "teacher": cfg.algo.imitation.teacher}
     for who in ("teacher", "learner"):
         out[f"{who}_acts"] = run(cfg, maps, logits_fn, who == "learner", args.steps, args.seed)
         r = out[f"{who}_acts"]

@@ -38,59 +38,60 @@ reward:
 
 algo:
   name: hct               # training algorithm, a name registered in hmasar_ti.algorithms.ALGORITHMS
-  clip: 0.2               # eq. 9 epsilon: the policy ratio is clipped to [1 - clip, 1 + clip]
   gamma: 0.99             # discount factor of the returns and of GAE
-  gae_lambda: 0.95        # GAE lambda (trace decay of the advantage estimate)
-  huber_delta: 10.0       # eq. 12 delta: the value loss is quadratic inside [-delta, delta], linear outside
-  value_clip: 0.2         # eq. 11 c: the new value may move at most this far from the rollout's value
   entropy_coef: 0.01      # weight of the policy entropy bonus subtracted from the actor loss
   max_grad_norm: 10.0     # global gradient-norm clip of each actor and the critic
   lr: 5.0e-4              # Adam learning rate of the actors
   critic_lr: 5.0e-4       # Adam learning rate of the critic
   adam_eps: 1.0e-5        # Adam epsilon
-  ppo_epochs: 5           # passes over the rollout per agent update
   minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = the whole rollout at once. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes
   micro_batch: 512        # samples per forward/backward pass: a minibatch's gradient is accumulated over chunks of this size (same maths, activations in cache), and every no-grad pass runs in such chunks; 0 = the whole minibatch. 512: fastest per sample in bf16 on the 2-core dev box
   critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
   batched_act: auto       # stacked: the N actors act in one grouped pass (network.stacked_logits) | loop: N calls | auto: stacked on CUDA, loop on the CPU, where the grouped pass measured slower
-  init_from: ""           # warm start: a checkpoint (train or model) whose actors (one may initialise all N) and critic start this run; optimisers fresh; "" = random init
-  init_team_size: same    # same: init_from must have been trained for env.num_agents agents | any: a checkpoint with one shared actor (imitate's) may start another team size (the observation and the team critic's input do not depend on it)
-  normalize_advantages: true  # normalise A_pi over the rollout before eq. 10
   share_actor: false      # true: one actor for all agents (MAPPO-style) | false: one per agent (HAPPO/HCT)
-  sequential: true        # true: agents update one after another with the eq. 10 factor | false: all at once, factor 1
-  fixed_order: false      # false: a fresh random agent order for the sequential update every iteration (HAPPO)
   rollout_steps: 32       # environment steps per environment collected per iteration
-  value_norm: true        # PPO family: critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
-  team_reward: false      # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
   finish_bonus: 0.0       # not in the paper: a success at step t adds finish_bonus x (env.max_steps - t) to every agent's training reward (no less than the exploration reward a finished episode forgoes; docs/departures.md); 0 = the reward alone
-  # imitate (DAgger warm start, hmasar_ti/algorithms/imitate.py)
-  teacher: coordinated    # the planner imitated (any registered planner name)
-  teacher_decay: 20       # iterations over which the teacher's share of the acting decays linearly from 1 to teacher_floor
-  teacher_floor: 0.0      # the teacher's share once the decay is over
-  imitation_target: path  # path: -log of the probability mass on every move that starts a shortest path to the teacher's goal | action: cross-entropy on the teacher's one action
-  imitation_epochs: 2     # gradient steps per iteration = imitation_epochs x rollout samples / minibatch_size, drawn from the buffer
-  imitation_augment: none # not in the paper (nor is the warm start): d4 = each sampled state and its target moves under one of the grid's 8 rotations / mirrors, drawn per sample (docs/departures.md) | none = the stored state
-  imitation_buffer: 0     # ring buffer of labelled states, in environment steps (uint8-coded: 3,600 bytes per agent at 60x60); 0 = the rollout alone
-  probe_envs: 8           # environments (the first ones) in which the learner always acts alone: their episodes give the learner-alone success rate (over the last 32 iterations)
-  value_epochs: 2         # passes over each rollout of the critic's value loss (imitate); the PPO family uses ppo_epochs
-  # masac only (discrete multi-agent soft actor-critic)
-  buffer_size: 10000      # replay capacity in environment steps (each holds N agents' transitions), kept on the simulator's device
-  replay_in_checkpoint: true  # false: last.pt leaves the replay out (MBs instead of hundreds of MBs: a resume state that can be committed); a resumed run refills it to learning_starts before its next gradient step
-  replay_half: true       # store replayed observations as float16 (halves memory; tau loses ~1e-4) | false: float32
-  batch_size: 256         # transitions per gradient step
-  updates_per_iteration: 16  # gradient steps after each rollout of rollout_steps x num_envs environment steps
-  learning_starts: 2000   # environment steps collected before the first gradient step
-  tau: 0.005              # Polyak averaging weight of the target critics
-  alpha_lr: 3.0e-4        # Adam learning rate of each agent's entropy temperature
-  init_alpha: 0.2         # initial entropy temperature
-  target_entropy_ratio: 0.5  # target entropy = ratio * log(4) nats per agent
-  critic_warmup_steps: 0  # MASAC: gradient steps of the critics alone before the first actor step (a warm-started run, algo.init_from, sets it so the actor is not moved by an unfitted Q)
-  # hct_goal only (the goal-level policy, goal: below)
-  critic_warmup_iterations: 10  # iterations in which the critic alone learns before the actors move (the untrained actors are the planner; an unfitted critic's advantages would only push them off it)
-  prior_kl_coef: 0.05     # weight of KL(pi || the planner's distribution) in the actors' loss, decaying linearly to 0 over prior_kl_iterations
-  prior_kl_iterations: 500  # iterations over which prior_kl_coef decays to 0 (0 = no decay)
-  goal_imitation_iterations: 0  # the first this-many iterations the actors imitate the planner's goal choice (DAgger) instead of HCT's update: the warm start of goal.prior_logits false
-
+  ppo:                    # the PPO family's update (happo, hct, happo_nc, mappo, hct_goal; imitate's critic)
+    clip: 0.2             # eq. 9 epsilon: the policy ratio is clipped to [1 - clip, 1 + clip]
+    gae_lambda: 0.95      # GAE lambda (trace decay of the advantage estimate)
+    huber_delta: 10.0     # eq. 12 delta: the value loss is quadratic inside [-delta, delta], linear outside
+    value_clip: 0.2       # eq. 11 c: the new value may move at most this far from the rollout's value
+    epochs: 5             # passes over the rollout per agent update
+    normalize_advantages: true  # normalise A_pi over the rollout before eq. 10
+    sequential: true      # true: agents update one after another with the eq. 10 factor | false: all at once, factor 1
+    fixed_order: false    # false: a fresh random agent order for the sequential update every iteration (HAPPO)
+    value_norm: true      # the critic learns normalised returns (running mean/std, HARL's ValueNorm); value_clip acts in that scale
+    team_reward: false    # false: agent i's advantage comes from its own reward r_i | true: every agent uses the team mean reward
+  imitation:              # the DAgger warm start (imitate, hmasar_ti/algorithms/imitate.py)
+    teacher: coordinated  # the planner imitated (any registered planner name)
+    teacher_decay: 20     # iterations over which the teacher's share of the acting decays linearly from 1 to teacher_floor
+    teacher_floor: 0.0    # the teacher's share once the decay is over
+    target: path          # path: -log of the probability mass on every move that starts a shortest path to the teacher's goal | action: cross-entropy on the teacher's one action
+    epochs: 2             # gradient steps per iteration = epochs x rollout samples / minibatch_size, drawn from the buffer
+    augment: none         # not in the paper (nor is the warm start): d4 = each sampled state and its target moves under one of the grid's 8 rotations / mirrors, drawn per sample (docs/departures.md) | none = the stored state
+    buffer: 0             # ring buffer of labelled states, in environment steps (uint8-coded: 3,600 bytes per agent at 60x60); 0 = the rollout alone
+    probe_envs: 8         # environments (the first ones) in which the learner always acts alone: their episodes give the learner-alone success rate (over the last 32 iterations)
+    value_epochs: 2       # passes over each rollout of the critic's value loss (imitate); the PPO family uses algo.ppo.epochs
+  sac:                    # discrete multi-agent soft actor-critic (masac)
+    buffer_size: 10000    # replay capacity in environment steps (each holds N agents' transitions), kept on the simulator's device
+    replay_in_checkpoint: true  # false: last.pt leaves the replay out (MBs instead of hundreds of MBs: a resume state that can be committed); a resumed run refills it to learning_starts before its next gradient step
+    replay_half: true     # store replayed observations as float16 (halves memory; tau loses ~1e-4) | false: float32
+    batch_size: 256       # transitions per gradient step
+    updates_per_iteration: 16  # gradient steps after each rollout of rollout_steps x num_envs environment steps
+    learning_starts: 2000 # environment steps collected before the first gradient step
+    tau: 0.005            # Polyak averaging weight of the target critics
+    alpha_lr: 3.0e-4      # Adam learning rate of each agent's entropy temperature
+    init_alpha: 0.2       # initial entropy temperature
+    target_entropy_ratio: 0.5  # target entropy = ratio * log(4) nats per agent
+    critic_warmup_steps: 0  # MASAC: gradient steps of the critics alone before the first actor step (a warm-started run, algo.warm_start.init_from, sets it so the actor is not moved by an unfitted Q)
+  warm_start:             # a run that starts from another run's actors and critic (the PPO family, masac)
+    init_from: ""         # warm start: a checkpoint (train or model) whose actors (one may initialise all N) and critic start this run; optimisers fresh; "" = random init
+    team_size: same       # same: init_from must have been trained for env.num_agents agents | any: a checkpoint with one shared actor (imitate's) may start another team size (the observation and the team critic's input do not depend on it)
+  goal:                   # the goal-level policy's update (hct_goal; its candidates and network: goal: below)
+    critic_warmup_iterations: 10  # iterations in which the critic alone learns before the actors move (the untrained actors are the planner; an unfitted critic's advantages would only push them off it)
+    prior_kl_coef: 0.05   # weight of KL(pi || the planner's distribution) in the actors' loss, decaying linearly to 0 over prior_kl_iterations
+    prior_kl_iterations: 500  # iterations over which prior_kl_coef decays to 0 (0 = no decay)
+    imitation_iterations: 0  # the first this-many iterations the actors imitate the planner's goal choice (DAgger) instead of HCT's update: the warm start of goal.prior_logits false
 network:
   conv_channels: [8, 32, 32]  # output channels of the 3x3 (stride 1), 2x2 (stride 2) and 5x5 (stride 5) convolutions (Fig. 4)
   channel_hidden: 64      # hidden width of the channel block's MLP (over the 6x6 = 36 positions of each channel)
@@ -110,7 +111,7 @@ curriculum:
   enabled: true           # false: no curriculum, every episode runs to env.max_steps (baselines)
   e_min: 10               # eqs. 3-4 E_min: the first E and the step by which E grows
   e_max: 250              # eqs. 3-4 E_max: the largest E
-  e_start: 0              # the first E (0 = e_min, the paper's); a warm-started run (algo.init_from) may start further on
+  e_start: 0              # the first E (0 = e_min, the paper's); a warm-started run (algo.warm_start.init_from) may start further on
   patience: 200           # eq. 3 / §VI: E steps up after this many counted iterations without a new best R (the paper's 200 epochs)
   window: 128             # R of eqs. 3-4 is the mean return of the last this-many finished episodes of the current stage; an iteration counts toward patience only once the window is full
   reset_best_on_step: true  # forget the best reward when E steps up (longer episodes change its scale)

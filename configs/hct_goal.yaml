@@ -8,28 +8,30 @@ env:
 algo:
   name: hct_goal
   share_actor: false      # one actor per agent
-  sequential: true        # agents update one after another, weighted by the eq. 10 factor
-  fixed_order: false      # a fresh random agent order every iteration
-  clip: 0.2
   gamma: 0.99
-  gae_lambda: 0.95
-  huber_delta: 10.0
-  value_clip: 0.2
-  value_norm: true
   entropy_coef: 0.0       # the temperature of the prior already spreads the choices; a bonus would push them to uniform over candidates
   max_grad_norm: 10.0
   lr: 5.0e-4
   critic_lr: 5.0e-4
   adam_eps: 1.0e-5
-  ppo_epochs: 5
   minibatch_size: 512     # 4 gradient steps per epoch over the 2,048-sample rollout: the zero-initialised correction moves within a session
   critic_input: team      # V(s) of the team state on the team reward (a centralised critic)
-  normalize_advantages: true
   rollout_steps: 32
   finish_bonus: 1.0       # as the shipped hct: finding the last target early pays (docs/departures.md)
-  critic_warmup_iterations: 10
-  prior_kl_coef: 0.05
-  prior_kl_iterations: 500
+  ppo:
+    sequential: true        # agents update one after another, weighted by the eq. 10 factor
+    fixed_order: false      # a fresh random agent order every iteration
+    clip: 0.2
+    gae_lambda: 0.95
+    huber_delta: 10.0
+    value_clip: 0.2
+    value_norm: true
+    epochs: 5
+    normalize_advantages: true
+  goal:
+    critic_warmup_iterations: 10
+    prior_kl_coef: 0.05
+    prior_kl_iterations: 500
 curriculum:
   enabled: false          # the untrained policy already finishes most episodes: it trains on the full 250 steps
 train:

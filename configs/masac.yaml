@@ -13,15 +13,16 @@ algo:
   adam_eps: 1.0e-5
   max_grad_norm: 10.0
   rollout_steps: 8
-  buffer_size: 10000
-  replay_half: true
-  batch_size: 256
-  updates_per_iteration: 16
-  learning_starts: 2000
-  tau: 0.005
-  alpha_lr: 3.0e-4
-  init_alpha: 0.2
-  target_entropy_ratio: 0.5
+  sac:
+    buffer_size: 10000
+    replay_half: true
+    batch_size: 256
+    updates_per_iteration: 16
+    learning_starts: 2000
+    tau: 0.005
+    alpha_lr: 3.0e-4
+    init_alpha: 0.2
+    target_entropy_ratio: 0.5
 curriculum:
   enabled: false
 train:

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from .atomic import atomic_write
-from .config import REPO_ROOT, drop_retired, load_config, lookup
+from .config import REPO_ROOT, drop_retired, load_config, lookup, move_renamed
 from .network import Actor, GoalActor
 
 FORMAT = "hmasar_ti-checkpoint"
@@ -82,6 +82,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
     if ckpt.get("version") != VERSION:
         raise CheckpointError(f"checkpoint {path} has format version {ckpt.get('version')}, this code reads {VERSION}")
     ckpt["path"] = str(path)
+    if isinstance(ckpt.get("config"), dict):
+        ckpt["config"] = move_renamed(ckpt["config"], str(path))   # a config saved with the flat algo keys
     return ckpt
 
 
@@ -180,28 +182,39 @@ def check_compatible(ckpt: dict, cfg: dict, keys=MATCH_KEYS) -> None:
 
 
 def warm_start_state(ckpt: dict, cfg: dict) -> dict:
-    """What `algo.init_from` takes from checkpoint `ckpt` into a run of config `cfg` (plain dict): its
+    """What `algo.warm_start.init_from` takes from checkpoint `ckpt` into a run of config `cfg` (plain dict): its
     algo_state, or {"actors": [...]} of a model checkpoint. Raises CheckpointError when it was trained
-    for another agent count, map size or network; `algo.init_team_size: any` accepts another agent
+    for another agent count, map size or network; `algo.warm_start.team_size: any` accepts another agent
     count from a checkpoint with one shared actor."""
     trained = ckpt["config"]
     # the observation (docs/rules.md §Observation) and the team critic's input have the same shape for every team size, so
-    # a deliberate transfer (algo.init_team_size: any) may start N agents from one shared actor
-    other_size = lookup(cfg, "algo.init_team_size", None) == "any"
+    # a deliberate transfer (algo.warm_start.team_size: any) may start N agents from one shared actor
+    other_size = lookup(cfg, "algo.warm_start.team_size", None) == "any"
     keys = ("env.map_size", "network") if other_size else ("env.num_agents", "env.map_size", "network")
     problems = [f"{key}: checkpoint {lookup(trained, key, None)!r}, this run {lookup(cfg, key, None)!r}"
                 for key in keys if lookup(trained, key, None) != lookup(cfg, key, None)]
     if problems:
-        raise CheckpointError(f"algo.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems)
-                              + (" (algo.init_team_size=any starts another team size from a shared actor)"
+        raise CheckpointError(f"algo.warm_start.init_from {ckpt['path']} does not fit this run: " + "; ".join(problems)
+                              + (" (algo.warm_start.team_size=any starts another team size from a shared actor)"
                                  if any(p.startswith("env.num_agents") for p in problems) else ""))
     state = ckpt.get("algo_state") or {"actors": ckpt["policy"]["actors"]}
     same_size = lookup(trained, "env.num_agents", None) == lookup(cfg, "env.num_agents", None)
     if not same_size and len(state["actors"]) != 1:
-        raise CheckpointError(f"algo.init_from {ckpt['path']}: algo.init_team_size=any starts "
+        raise CheckpointError(f"algo.warm_start.init_from {ckpt['path']}: algo.warm_start.team_size=any starts "
                               f"{lookup(cfg, 'env.num_agents', None)} agents from one shared actor, and this "
                               f"checkpoint holds {len(state['actors'])} (one per agent of its team)")
     return state
+
+
+def _flat(section: dict, prefix: str = "") -> dict:
+    """{"ppo.clip": 0.2, ...} of a config section with sub-sections."""
+    out = {}
+    for k, v in section.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def check_resumable(ckpt: dict, cfg: dict, run_dir: str | os.PathLike, world_size: int) -> None:
@@ -215,9 +228,9 @@ def check_resumable(ckpt: dict, cfg: dict, run_dir: str | os.PathLike, world_siz
     for key in RESUME_SECTIONS:
         # a key added to configs/default.yaml after the run started is no difference while it keeps its
         # default (the code's behaviour before the key existed); any other change is
-        section = saved.get(key, {})   # a section added since keeps its defaults
-        changed = [k for k in set(section) | set(cfg[key])
-                   if section.get(k, defaults[key].get(k)) != cfg[key].get(k)]
+        section = _flat(saved.get(key, {}))   # a section added since keeps its defaults
+        mine, default = _flat(cfg[key]), _flat(defaults[key])
+        changed = [k for k in set(section) | set(mine) if section.get(k, default.get(k)) != mine.get(k)]
         if changed:
             raise ValueError(f"cannot resume {run_dir}: its config section {key!r} differs from this one "
                              f"in {', '.join(f'{key}.{k}' for k in sorted(changed))}")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import difflib
-import math
 import os
 import sys
 from pathlib import Path
@@ -17,14 +16,11 @@ from typing import Any, Callable, Iterable
 
 import yaml
 
+from .config_ranges import VALIDATORS
+
 REPO_ROOT = Path(__file__).resolve().parent.parent   # the checkout: configs/, models/, runs/ and the scripts
 CONFIG_DIR = REPO_ROOT / "configs"
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
-
-MAX_MAP_SIZE = 256      # kernels keep per-agent scratch of H*W cells; larger grids are refused
-MAX_AGENTS = 8
-MAX_TARGETS = 32
-MAX_VIEW_RADIUS = 15
 
 
 class ConfigError(ValueError):
@@ -90,201 +86,6 @@ def as_config(node: Any) -> Any:
     return node
 
 
-# ---------------------------------------------------------------- validators
-def _int_range(lo: int | None = None, hi: int | None = None) -> Callable[[Any], str | None]:
-    def check(v: Any) -> str | None:
-        if isinstance(v, bool) or not isinstance(v, int):
-            return "an integer"
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            return f"an integer in [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
-        return None
-    return check
-
-
-def _float_range(lo: float | None = None, hi: float | None = None, open_lo: bool = False) -> Callable[[Any], str | None]:
-    def check(v: Any) -> str | None:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            return "a number"
-        if not math.isfinite(v):          # YAML's .nan / .inf: every comparison below would let a NaN through
-            return "a finite number" + (f" >= {lo}" if lo is not None else "") + (f" and <= {hi}" if hi is not None else "")
-        if lo is not None and (v < lo or (open_lo and v == lo)):
-            return f"a number {'>' if open_lo else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
-        if hi is not None and v > hi:
-            return f"a number <= {hi}" + (f" and {'>' if open_lo else '>='} {lo}" if lo is not None else "")
-        return None
-    return check
-
-
-def _choice(*options: str) -> Callable[[Any], str | None]:
-    def check(v: Any) -> str | None:
-        return None if v in options else "one of " + ", ".join(options)
-    return check
-
-
-def _device(v: Any) -> str | None:
-    # metal is Apple's GPU API: Taichi offers it on macOS only
-    options = ("auto", "cpu", "cuda", "vulkan") + (("metal",) if sys.platform == "darwin" else ())
-    if v in options:
-        return None
-    return "one of " + ", ".join(options) + ("" if v != "metal" else " (metal exists on macOS only)")
-
-
-def _probability(v: Any) -> str | None:
-    return _float_range(0.0, 1.0)(v) and "a probability in [0, 1]"
-
-
-def _view_radius(v: Any) -> str | None:
-    values = v if isinstance(v, list) else [v]
-    if not values or any(isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= MAX_VIEW_RADIUS for x in values):
-        return f"an integer or a non-empty list of integers in [1, {MAX_VIEW_RADIUS}]"
-    return None
-
-
-def _true_only(v: Any) -> str | None:
-    return None if v is True else "true (a per-agent known map is not implemented)"
-
-
-def _string(v: Any) -> str | None:
-    return None if isinstance(v, str) and v else "a non-empty string"
-
-
-# Range checks beyond the type of the default. Keys absent here are checked by type alone.
-VALIDATORS: dict[str, Callable[[Any], str | None]] = {
-    "device": _device,
-    "seed": _int_range(0, 2**32 - 1),
-    "env.map_size": _int_range(4, MAX_MAP_SIZE),
-    "env.num_agents": _int_range(1, MAX_AGENTS),
-    "env.num_targets": _int_range(1, MAX_TARGETS),
-    "env.max_steps": _int_range(1, 1_000_000),
-    "env.view_radius": _view_radius,
-    "env.start_radius": _float_range(0.0),
-    "env.collision": _choice("forbid", "reset"),
-    "env.scenario": _choice("alpha", "beta"),
-    "env.shared_map": _true_only,
-    "env.stale_steps": _int_range(1),
-    "env.beta_spawn": _probability,
-    "env.beta_min_explored": _int_range(0, MAX_TARGETS),
-    "env.target_exclusion_radius": _int_range(0, MAX_VIEW_RADIUS),
-    "maps.source": _string,
-    "robot.profile": _string,
-    "robot.cell_size_m": _float_range(0.0, 100.0, open_lo=True),
-    "robot.step_period_s": _float_range(0.0, 3600.0, open_lo=True),
-    "robot.control_dt_s": _float_range(0.0, 1.0, open_lo=True),
-    "reward.repeat_count": _int_range(1),
-    "reward.repeat_window": _int_range(1, 64),
-    "reward.repeat_sign": _choice("toward", "literal"),
-    "algo.name": _string,
-    "algo.clip": _float_range(0.0, 1.0, open_lo=True),
-    "algo.gamma": _probability,
-    "algo.gae_lambda": _probability,
-    "algo.huber_delta": _float_range(0.0, open_lo=True),
-    "algo.value_clip": _float_range(0.0, open_lo=True),
-    "algo.entropy_coef": _float_range(0.0),
-    "algo.finish_bonus": _float_range(0.0),
-    "algo.max_grad_norm": _float_range(0.0, open_lo=True),
-    "algo.lr": _float_range(0.0, 1.0, open_lo=True),
-    "algo.critic_lr": _float_range(0.0, 1.0, open_lo=True),
-    "algo.adam_eps": _float_range(0.0, 1.0, open_lo=True),
-    "algo.ppo_epochs": _int_range(1, 1000),
-    "algo.minibatch_size": _int_range(0),
-    "algo.micro_batch": _int_range(0),
-    "algo.critic_input": _choice("agent", "team"),
-    "algo.batched_act": _choice("auto", "stacked", "loop"),
-    "algo.init_from": lambda v: None if isinstance(v, str) else "a checkpoint path ('' = none)",
-    "algo.init_team_size": _choice("same", "any"),
-    "algo.teacher": _string,
-    "algo.teacher_decay": _int_range(0),
-    "algo.teacher_floor": _probability,
-    "algo.imitation_target": _choice("action", "path"),
-    "algo.imitation_epochs": _int_range(1, 1000),
-    "algo.imitation_augment": _choice("none", "d4"),
-    "algo.imitation_buffer": _int_range(0),
-    "algo.critic_warmup_iterations": _int_range(0),
-    "algo.prior_kl_coef": _float_range(0.0),
-    "algo.prior_kl_iterations": _int_range(0),
-    "algo.goal_imitation_iterations": _int_range(0),
-    "goal.candidates": _int_range(1, 16),
-    "goal.separation": _int_range(0, MAX_MAP_SIZE),
-    "goal.temperature": _float_range(0.0, open_lo=True),
-    "goal.hidden": _int_range(1, 4096),
-    "goal.heads": _int_range(1, 64),
-    "algo.probe_envs": _int_range(0),
-    "algo.value_epochs": _int_range(0, 1000),
-    "curriculum.window": _int_range(0),
-    "curriculum.e_start": _int_range(0, 1_000_000),
-    "train.precision": _choice("auto", "bf16", "fp32"),
-    "algo.rollout_steps": _int_range(1),
-    "network.conv_channels": lambda v: None if (
-        isinstance(v, list) and len(v) == 3
-        and all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= 1024 for x in v)) else (
-        "a list of 3 integers in [1, 1024] (channels of the 3x3, 2x2 and 5x5 convolutions)"),
-    "network.channel_hidden": _int_range(1, 4096),
-    "network.token_hidden": _int_range(1, 4096),
-    "network.head_hidden": _int_range(1, 4096),
-    "network.mixer_blocks": _int_range(1, 16),
-    "curriculum.e_min": _int_range(1, 1_000_000),
-    "curriculum.e_max": _int_range(1, 1_000_000),
-    "curriculum.patience": _int_range(1),
-    "train.name": lambda v: _string(v) or (
-        None if "/" not in v and "\\" not in v and v not in (".", "..") else "a folder name without / or \\"),
-    "train.total_steps": _int_range(1),
-    "train.max_wall_s": _float_range(0.0),
-    "train.num_envs": _int_range(1, 1_000_000),
-    "train.seed": _int_range(0, 2**32 - 1),
-    "train.log_every": _int_range(1),
-    "train.checkpoint_every": _int_range(1),
-    "algo.buffer_size": _int_range(1),
-    "algo.batch_size": _int_range(1),
-    "algo.updates_per_iteration": _int_range(0),
-    "algo.learning_starts": _int_range(0),
-    "algo.tau": _float_range(0.0, 1.0, open_lo=True),
-    "algo.alpha_lr": _float_range(0.0, 1.0),
-    "algo.init_alpha": _float_range(0.0, open_lo=True),
-    "algo.target_entropy_ratio": _float_range(0.0, 1.0),
-    "algo.critic_warmup_steps": _int_range(0),
-    "train.torch_threads": _int_range(0, 1024),
-    "train.plot_every": _int_range(1),
-    "eval.maps": _string,
-    "eval.fallback_maps": lambda v: None if isinstance(v, str) else "a map source string ('' = no fall-back)",
-    "eval.episodes": _int_range(1, 10_000_000),
-    "eval.scenarios": lambda v: None if (
-        (v if isinstance(v, list) else [v]) and all(x in ("alpha", "beta") for x in (v if isinstance(v, list) else [v]))
-        and len(set(v if isinstance(v, list) else [v])) == len(v if isinstance(v, list) else [v])) else (
-        "alpha, beta or a list of distinct ones such as [alpha, beta]"),
-    "eval.agents": lambda v: None if (
-        (v if isinstance(v, list) else [v])
-        and all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= MAX_AGENTS
-                for x in (v if isinstance(v, list) else [v]))
-        and len(set(v if isinstance(v, list) else [v])) == len(v if isinstance(v, list) else [v])) else (
-        f"an agent count in [1, {MAX_AGENTS}] or a list of distinct ones such as [2, 3, 4, 5]"),
-    "eval.max_steps": _int_range(1, 1_000_000),
-    "eval.seed": _int_range(0, 2**32 - 1),
-    "eval.num_envs": _int_range(1, 1_000_000),
-    "eval.temperature": _float_range(0.0, 100.0),
-    "hybrid.repeat_count": _int_range(1, 64),
-    "hybrid.window": _int_range(1, 64),
-    "planner.rescue_replan": _choice("others", "any"),
-    "planner.gain_radius": _int_range(0, MAX_VIEW_RADIUS),
-    "planner.stale_weight": _float_range(0.0, 1000.0),
-    "planner.distance_cost": _float_range(0.0, 1000.0),
-    "planner.hysteresis": _float_range(0.0, 1000.0),
-    "planner.stale_distance_cost": _float_range(0.0, 1000.0),
-    "planner.rank_cost": _float_range(0.0, 1000.0),
-    "planner.belief_radius": _int_range(0, MAX_VIEW_RADIUS),
-    "planner.belief_offset": _int_range(1, 10_000),
-    "planner.belief_unknown_weight": _float_range(0.0, 10.0),
-    "planner.belief_explore": _float_range(0.0, 0.1),
-    "planner.belief_hysteresis": _float_range(0.0, 1.0),
-    "planner.belief_rank_cost": _float_range(0.0, 1.0),
-    "planner.lookahead_k": _int_range(1, 8),
-    "planner.lookahead_steps": _int_range(0, 10_000),
-    **{f"ros.{key}": _float_range(0.0, open_lo=True)
-       for key in ("control_hz", "reach_tolerance_m", "master_timeout_s", "map_timeout_s", "odom_timeout_s",
-                   "startup_timeout_s", "command_timeout_s", "trajectory_hz")},
-    "ros.late_wait_s": _float_range(0.0),
-    "ros.wheel_ramp": _choice("gazebo", "profile", "none"),
-    "ros.torch_threads": _int_range(0, 1024),
-}
 
 
 # Keys that no longer exist. A source may still hold one at a value that had no effect (a run's
@@ -314,6 +115,70 @@ def drop_retired(tree: dict, where: str) -> dict:
                 raise ConfigError(f"config key {key!r} = {node[leaf]!r} in {where} no longer exists: {instead}")
             del node[leaf]
     return out
+
+
+# The algorithm keys are grouped by family: the ones every algorithm reads at algo's top level, then
+# algo.ppo (the PPO family's update), algo.imitation (imitate), algo.sac (masac), algo.warm_start and
+# algo.goal (hct_goal's update). A config saved with the flat names (a run's config.yaml, a
+# checkpoint's config) is read in this layout; an override that uses an old name is an error naming
+# the new one. Old name -> new name, both under algo:
+_FLAT_ALGO_KEYS = {
+    # the PPO family's update (happo, hct, happo_nc, mappo, hct_goal; imitate's critic)
+    "clip": "ppo.clip", "gae_lambda": "ppo.gae_lambda", "huber_delta": "ppo.huber_delta",
+    "value_clip": "ppo.value_clip", "ppo_epochs": "ppo.epochs", "normalize_advantages": "ppo.normalize_advantages",
+    "sequential": "ppo.sequential", "fixed_order": "ppo.fixed_order", "value_norm": "ppo.value_norm",
+    "team_reward": "ppo.team_reward",
+    # imitation (imitate)
+    "teacher": "imitation.teacher", "teacher_decay": "imitation.teacher_decay",
+    "teacher_floor": "imitation.teacher_floor", "imitation_target": "imitation.target",
+    "imitation_epochs": "imitation.epochs", "imitation_augment": "imitation.augment",
+    "imitation_buffer": "imitation.buffer", "probe_envs": "imitation.probe_envs",
+    "value_epochs": "imitation.value_epochs",
+    # soft actor-critic (masac)
+    "buffer_size": "sac.buffer_size", "replay_in_checkpoint": "sac.replay_in_checkpoint",
+    "replay_half": "sac.replay_half", "batch_size": "sac.batch_size",
+    "updates_per_iteration": "sac.updates_per_iteration", "learning_starts": "sac.learning_starts",
+    "tau": "sac.tau", "alpha_lr": "sac.alpha_lr", "init_alpha": "sac.init_alpha",
+    "target_entropy_ratio": "sac.target_entropy_ratio", "critic_warmup_steps": "sac.critic_warmup_steps",
+    # warm start (every algorithm that takes one)
+    "init_from": "warm_start.init_from", "init_team_size": "warm_start.team_size",
+    # the goal-level policy's update (hct_goal)
+    "critic_warmup_iterations": "goal.critic_warmup_iterations", "prior_kl_coef": "goal.prior_kl_coef",
+    "prior_kl_iterations": "goal.prior_kl_iterations", "goal_imitation_iterations": "goal.imitation_iterations",
+}
+MOVED_KEYS: dict[str, str] = {f"algo.{old}": f"algo.{new}" for old, new in _FLAT_ALGO_KEYS.items()}
+
+
+def move_renamed(tree: dict, where: str, note: Callable[[str], None] | None = None) -> dict:
+    """A copy of `tree` (a config mapping) with every key of MOVED_KEYS under its new name; `note` is
+    told which moved. ConfigError where a source sets an old name and its new one to different values."""
+    out = copy.deepcopy(tree)
+    moved = []
+    for old, new in MOVED_KEYS.items():
+        parent, _, leaf = old.rpartition(".")
+        node = lookup(out, parent, None)
+        if not (isinstance(node, dict) and leaf in node):
+            continue
+        value = node.pop(leaf)
+        new_parent, _, new_leaf = new.rpartition(".")
+        target = out
+        for part in new_parent.split("."):
+            if not isinstance(target.get(part, {}), dict):
+                raise ConfigError(f"config key {new_parent!r} in {where} must be a mapping of sub-keys, "
+                                  f"got {target[part]!r}")
+            target = target.setdefault(part, {})
+        if new_leaf in target and target[new_leaf] != value:
+            raise ConfigError(f"{where} sets {old!r} = {value!r} and its new name {new!r} = {target[new_leaf]!r}; "
+                              f"keep {new!r} only")
+        target[new_leaf] = value
+        moved.append(f"{old} -> {new}")
+    if moved and note is not None:
+        note(f"{where} uses the flat algorithm keys; read as " + ", ".join(moved))
+    return out
+
+
+def _note(text: str) -> None:
+    print(f"hmasar_ti.config: {text}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------- loading
@@ -428,10 +293,13 @@ def load_config(path: str | os.PathLike | Iterable[str | os.PathLike] | None = N
         p = Path(p)
         if p.resolve() == DEFAULT_CONFIG.resolve():
             continue
-        _merge(cfg, drop_retired(_read_yaml(p), str(p)), defaults, str(p), defaults)
+        tree = move_renamed(drop_retired(_read_yaml(p), str(p)), str(p), _note)
+        _merge(cfg, tree, defaults, str(p), defaults)
         sources.append(str(p))
     for text in overrides:
         key, value = parse_override(text)
+        if key in MOVED_KEYS:
+            raise ConfigError(f"override {text!r}: config key {key!r} is now {MOVED_KEYS[key]!r}")
         if key in RETIRED_KEYS:
             raise ConfigError(f"override {text!r}: config key {key!r} no longer exists: {RETIRED_KEYS[key][1]}")
         _merge(cfg, _nest(key, value), defaults, f"override {text!r}", defaults)

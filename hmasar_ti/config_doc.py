@@ -43,8 +43,11 @@ def _split_value_comment(rest: str) -> tuple[str, str]:
 
 
 def parse(text: str):
-    """Yield ('top', key, value, comment), ('section', name, comment) and ('note', section, text)."""
+    """Yield ('top', key, value, comment), ('section', name, comment), ('subsection', dotted name,
+    comment), ('key', dotted key, value, comment) and ('note', section, text). A key with no value
+    inside a section opens a sub-section (algo.ppo): its keys are named below it, two spaces deeper."""
     section = None
+    parents: list[str] = []     # the open sub-sections, one per two spaces of indent past the section's
     for line in text.splitlines():
         stripped = line.strip()
         if not stripped:
@@ -66,7 +69,13 @@ def parse(text: str):
                 section = key
                 yield ("section", key, comment)
         else:
-            yield ("key", f"{section}.{key}", value, comment)
+            parents = parents[:len(indent) // 2 - 1]
+            dotted = ".".join([section, *parents, key])
+            if value:
+                yield ("key", dotted, value, comment)
+            else:
+                parents.append(key)
+                yield ("subsection", dotted, comment)
 
 
 def _cell(text: str) -> str:
@@ -91,6 +100,13 @@ def render(path: Path = DEFAULT_CONFIG) -> str:
         if kind == "section":
             out.append("")
             out.append(f"## {entry[1]}\n")
+            if entry[2]:
+                out.append(f"{entry[2]}\n")
+            rows_open = False
+        elif kind == "subsection":
+            if rows_open:
+                out.append("")
+            out.append(f"### {entry[1]}\n")
             if entry[2]:
                 out.append(f"{entry[2]}\n")
             rows_open = False

@@ -132,8 +132,8 @@ class Trainer:
         if resume:
             self._resume()
         else:
-            if cfg.algo.init_from:
-                self._warm_start(cfg.algo.init_from)
+            if cfg.algo.warm_start.init_from:
+                self._warm_start(cfg.algo.warm_start.init_from)
                 if world is not None:
                     world.bind(self.algo)
             self.env.set_step_limits(*self.curriculum.step_limit_range())
@@ -321,16 +321,16 @@ class Trainer:
         export_model(load_checkpoint(self.run_dir / source), path)
 
     def _warm_start(self, source: str) -> None:
-        """algo.init_from: actors and critic from another run's checkpoint (imitate's, usually); fresh
+        """algo.warm_start.init_from: actors and critic from another run's checkpoint (imitate's, usually); fresh
         optimisers. Refused with the reason when it was trained for another agent count, map size or
         network, or when this algorithm cannot take a warm start."""
         if not hasattr(self.algo, "warm_start"):
-            raise ValueError(f"algo.init_from is set, but algo.name={self.cfg.algo.name} takes no warm start "
+            raise ValueError(f"algo.warm_start.init_from is set, but algo.name={self.cfg.algo.name} takes no warm start "
                              f"(hct, happo, happo_nc, mappo and masac do)")
         try:
             ckpt = load_checkpoint(resolve_path(source), map_location=self.device)
         except CheckpointError as exc:
-            raise CheckpointError(f"algo.init_from: {exc}") from None
+            raise CheckpointError(f"algo.warm_start.init_from: {exc}") from None
         self.algo.warm_start(warm_start_state(ckpt, self.cfg.to_dict()), ckpt["path"])
         print(f"{self.cfg.train.name}: warm start from {ckpt['path']} ({ckpt['algo']}, "
               f"{ckpt.get('meta', {}).get('env_steps', '?')} env steps)", file=sys.stderr)

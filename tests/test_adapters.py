@@ -238,7 +238,7 @@ def test_tensorboard_writes_every_metrics_row(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from hmasar_ti.trainer import Trainer
-    cfg = small_cfg("hct", "train.num_envs=4", "algo.rollout_steps=8", "algo.ppo_epochs=1",
+    cfg = small_cfg("hct", "train.num_envs=4", "algo.rollout_steps=8", "algo.ppo.epochs=1",
                     "train.total_steps=64", "train.tensorboard=true")
     Trainer(cfg, tmp_path, maps=MAPS).run()
     with open(tmp_path / "metrics.csv", newline="") as f:

@@ -32,7 +32,7 @@ def test_value_norm_by_hand():
 
 
 def _algo(name: str, *extra: str):
-    cfg = make_cfg(f"algo.name={name}", "env.map_size=10", "env.num_agents=3", "algo.ppo_epochs=2",
+    cfg = make_cfg(f"algo.name={name}", "env.map_size=10", "env.num_agents=3", "algo.ppo.epochs=2",
                    "algo.minibatch_size=0", "train.precision=fp32", *extra)
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
@@ -48,7 +48,7 @@ def _batch(B: int, N: int, seed: int = 0):
 
 
 def test_happo_weights_each_agent_by_the_ratios_of_the_agents_before_it(monkeypatch):
-    algo, _ = _algo("hct", "algo.fixed_order=true")
+    algo, _ = _algo("hct", "algo.ppo.fixed_order=true")
     B, N = 64, 3
     obs, actions, adv = _batch(B, N)
     with torch.no_grad():
@@ -78,7 +78,7 @@ def test_happo_weights_each_agent_by_the_ratios_of_the_agents_before_it(monkeypa
 
 
 def test_happo_without_sequential_uses_factor_one(monkeypatch):
-    algo, _ = _algo("hct", "algo.fixed_order=true", "algo.sequential=false")
+    algo, _ = _algo("hct", "algo.ppo.fixed_order=true", "algo.ppo.sequential=false")
     obs, actions, adv = _batch(32, 3, seed=1)
     with torch.no_grad():
         old_logp = torch.stack([algo.actors[i].log_prob(obs[:, i], actions[:, i]) for i in range(3)], 1)
@@ -100,7 +100,7 @@ def test_happo_draws_a_fresh_agent_order_each_iteration():
 
 
 def test_mappo_has_one_actor_and_updates_it_on_every_agent():
-    algo, _ = _algo("mappo", "algo.share_actor=true", "algo.sequential=false")
+    algo, _ = _algo("mappo", "algo.share_actor=true", "algo.ppo.sequential=false")
     assert len(algo.actors) == 1
     obs, actions, adv = _batch(16, 3, seed=2)
     with torch.no_grad():
@@ -122,8 +122,8 @@ def test_masac_runs_fp32_and_refuses_an_explicit_bf16():
 
 def test_masac_soft_target_by_hand():
     # one agent pair, policy and target critics replaced by constants: check y_i of the docstring
-    algo, _ = _algo("masac", "env.num_agents=2", "algo.gamma=0.5", "algo.init_alpha=0.5", "algo.batch_size=2",
-                    "algo.buffer_size=4")
+    algo, _ = _algo("masac", "env.num_agents=2", "algo.gamma=0.5", "algo.sac.init_alpha=0.5", "algo.sac.batch_size=2",
+                    "algo.sac.buffer_size=4")
     N = 2
     probs = torch.tensor([0.1, 0.2, 0.3, 0.4])
     algo._logits = lambda obs: probs.log().expand(obs.shape[0], N, 4)       # every agent: the same pi
@@ -163,7 +163,7 @@ def test_micro_batches_accumulate_the_same_gradient():
     obs, actions, adv = _batch(B, N)
     out = []
     for micro in (0, 16, 24):       # 24: a tail chunk smaller than the others
-        algo, _ = _algo("hct", "algo.fixed_order=true", f"algo.micro_batch={micro}")
+        algo, _ = _algo("hct", "algo.ppo.fixed_order=true", f"algo.micro_batch={micro}")
         with torch.no_grad():
             old_logp = torch.stack([algo.actors[i].log_prob(obs[:, i], actions[:, i]) for i in range(N)], 1)
         algo.update_actors(obs, actions, old_logp, adv)

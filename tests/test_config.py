@@ -3,7 +3,7 @@ import pytest
 import yaml
 
 from hmasar_ti import ConfigError, load_config
-from hmasar_ti.config import DEFAULT_CONFIG
+from hmasar_ti.config import DEFAULT_CONFIG, lookup
 
 
 def test_defaults_and_overrides_merge():
@@ -69,6 +69,36 @@ def test_bad_files_are_named(tmp_path):
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="must hold a mapping"):
         load_config(listing)
+
+
+def test_flat_algo_keys_of_a_saved_config_read_in_their_families(tmp_path, capsys):
+    """A config saved before the algorithm keys were grouped (a run's config.yaml, a checkpoint's
+    config) reads with every value under its family's key; an override with an old name is an error
+    that names the new one; a source giving an old name and its new one two values is an error."""
+    from hmasar_ti.checkpoint import load_checkpoint, save_checkpoint
+    from hmasar_ti.config import MOVED_KEYS, move_renamed
+    flat = tmp_path / "flat.yaml"
+    flat.write_text("algo:\n  name: masac\n  ppo_epochs: 3\n  tau: 0.01\n  init_from: runs/x/last.pt\n"
+                    "  init_team_size: any\n  imitation_buffer: 64\n  goal_imitation_iterations: 7\n  lr: 1.0e-3\n")
+    cfg = load_config(flat)
+    assert (cfg.algo.ppo.epochs, cfg.algo.sac.tau, cfg.algo.warm_start.init_from) == (3, 0.01, "runs/x/last.pt")
+    assert (cfg.algo.warm_start.team_size, cfg.algo.imitation.buffer, cfg.algo.goal.imitation_iterations) == \
+        ("any", 64, 7)
+    assert cfg.algo.lr == 1.0e-3 and "ppo_epochs" not in cfg.to_dict()["algo"]
+    assert "algo.ppo_epochs -> algo.ppo.epochs" in capsys.readouterr().err
+    # every old name has a new one that exists in the defaults, and no two old names share one
+    defaults = load_config(None).to_dict()
+    assert len(set(MOVED_KEYS.values())) == len(MOVED_KEYS)
+    for old, new in MOVED_KEYS.items():
+        assert lookup(defaults, new) is not None and lookup(defaults, old, None) is None, (old, new)
+    with pytest.raises(ConfigError, match=r"override 'algo.clip=0.1': config key 'algo.clip' is now 'algo.ppo.clip'"):
+        load_config(None, ["algo.clip=0.1"])
+    with pytest.raises(ConfigError, match=r"sets 'algo.tau' = 0.01 and its new name 'algo.sac.tau' = 0.02"):
+        move_renamed({"algo": {"tau": 0.01, "sac": {"tau": 0.02}}}, "both.yaml")
+    assert move_renamed({"algo": {"tau": 0.01, "sac": {"tau": 0.01}}}, "x") == {"algo": {"sac": {"tau": 0.01}}}
+    # a checkpoint's config is read in the new layout as it is loaded
+    save_checkpoint(tmp_path / "old.pt", {"kind": "model", "algo": "hct", "config": {"algo": {"clip": 0.3}}})
+    assert load_checkpoint(tmp_path / "old.pt")["config"] == {"algo": {"ppo": {"clip": 0.3}}}
 
 
 def test_retired_keys_name_what_replaced_them(tmp_path):

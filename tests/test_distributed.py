@@ -17,7 +17,7 @@ from test_trainer import room_maps
 TORCHRUN = shutil.which("torchrun") or os.path.join(os.path.dirname(sys.executable), "torchrun")
 E, T = 4, 8
 ARGS = ["device=cpu", "env.map_size=20", "env.num_targets=1", "env.max_steps=12", f"train.num_envs={E}",
-        f"algo.rollout_steps={T}", "algo.ppo_epochs=2", "algo.minibatch_size=16", "train.progress=false",
+        f"algo.rollout_steps={T}", "algo.ppo.epochs=2", "algo.minibatch_size=16", "train.progress=false",
         "train.torch_threads=1", "train.checkpoint_every=1", "train.plot_every=1000", "curriculum.e_min=4",
         "curriculum.e_max=12", "curriculum.patience=1", "curriculum.window=0"]
 

@@ -166,10 +166,10 @@ def test_a_checkpoint_for_another_team_or_algorithm_is_refused(tmp_path):
 
 
 def test_the_network_without_the_prior_learns_to_imitate_the_planner(tmp_path):
-    """The ablation's warm start (goal.prior_logits false, algo.goal_imitation_iterations): DAgger on slot 0,
+    """The ablation's warm start (goal.prior_logits false, algo.goal.imitation_iterations): DAgger on slot 0,
     belief's goal, takes the arg-max agreement from where a random network starts to nearly all."""
     from hmasar_ti.trainer import Trainer
-    cfg = make_cfg("algo.name=hct_goal", "goal.prior_logits=false", "algo.goal_imitation_iterations=8",
+    cfg = make_cfg("algo.name=hct_goal", "goal.prior_logits=false", "algo.goal.imitation_iterations=8",
                    "train.num_envs=8", "algo.rollout_steps=16", "algo.minibatch_size=32", "train.total_steps=1024",
                    "train.progress=false", "curriculum.enabled=false", "maps.source=generated:8:0",
                    "env.max_steps=60", "algo.lr=0.001")

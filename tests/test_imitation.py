@@ -1,4 +1,4 @@
-"""The DAgger warm start (algo.name: imitate), its labels, and algo.init_from into the on-policy algorithms."""
+"""The DAgger warm start (algo.name: imitate), its labels, and algo.warm_start.init_from into the on-policy algorithms."""
 from __future__ import annotations
 
 import csv
@@ -80,7 +80,7 @@ def test_shortest_moves_equal_a_python_bfs(avoid):
 
 
 def _imitate_cfg(*extra: str):
-    return small_cfg("imitate", "env.num_targets=2", "train.num_envs=16", "algo.probe_envs=4", "algo.teacher_decay=8",
+    return small_cfg("imitate", "env.num_targets=2", "train.num_envs=16", "algo.imitation.probe_envs=4", "algo.imitation.teacher_decay=8",
                      "algo.rollout_steps=16", "algo.minibatch_size=256", "train.precision=fp32", *extra)
 
 
@@ -92,8 +92,8 @@ def _rows(path):
 def test_imitation_accuracy_rises_well_above_chance(tmp_path):
     # 20x20 rooms, 2 agents, the coordinated teacher acting throughout (the learner's own states come
     # later in DAgger and are harder); 40 iterations of 16 envs x 16 steps, a 2048-step buffer (~30 s)
-    cfg = _imitate_cfg("train.total_steps=10240", "algo.teacher_decay=1000000", "algo.imitation_epochs=8",
-                       "algo.minibatch_size=128", "algo.imitation_buffer=2048")
+    cfg = _imitate_cfg("train.total_steps=10240", "algo.imitation.teacher_decay=1000000", "algo.imitation.epochs=8",
+                       "algo.minibatch_size=128", "algo.imitation.buffer=2048")
     trainer = Trainer(cfg, tmp_path, maps=room_maps(64, 0))
     trainer.run()
     rows = _rows(tmp_path)
@@ -114,7 +114,7 @@ def test_init_from_starts_each_on_policy_algorithm(tmp_path):
     src.run()
     actor = src.algo.actors[0].state_dict()
     for algo in ("hct", "happo", "happo_nc", "mappo"):
-        cfg = small_cfg(algo, "algo.critic_input=team", f"algo.init_from={tmp_path / 'im' / 'last.pt'}",
+        cfg = small_cfg(algo, "algo.critic_input=team", f"algo.warm_start.init_from={tmp_path / 'im' / 'last.pt'}",
                         "train.total_steps=512")
         t = Trainer(cfg, tmp_path / algo, maps=maps)
         for a in t.algo.actors:                       # one imitation actor initialises every actor
@@ -131,14 +131,14 @@ def test_init_from_refuses_a_mismatched_checkpoint(tmp_path):
     Trainer(_imitate_cfg("train.total_steps=256"), tmp_path / "im", maps=maps).run()
     ckpt = tmp_path / "im" / "last.pt"
     with pytest.raises(CheckpointError, match="env.num_agents: checkpoint 2, this run 3"):
-        Trainer(small_cfg("hct", "env.num_agents=3", f"algo.init_from={ckpt}"), tmp_path / "a", maps=maps)
+        Trainer(small_cfg("hct", "env.num_agents=3", f"algo.warm_start.init_from={ckpt}"), tmp_path / "a", maps=maps)
     with pytest.raises(CheckpointError, match="env.map_size"):
-        Trainer(small_cfg("hct", "env.map_size=30", f"algo.init_from={ckpt}"), tmp_path / "b",
+        Trainer(small_cfg("hct", "env.map_size=30", f"algo.warm_start.init_from={ckpt}"), tmp_path / "b",
                 maps=room_maps(8, 2, size=30))
     with pytest.raises(ValueError, match="critic_input must match"):
-        Trainer(small_cfg("hct", "algo.critic_input=agent", f"algo.init_from={ckpt}"), tmp_path / "c", maps=maps)
+        Trainer(small_cfg("hct", "algo.critic_input=agent", f"algo.warm_start.init_from={ckpt}"), tmp_path / "c", maps=maps)
     with pytest.raises(CheckpointError, match="does not exist"):
-        Trainer(small_cfg("hct", f"algo.init_from={tmp_path / 'nope.pt'}"), tmp_path / "d", maps=maps)
+        Trainer(small_cfg("hct", f"algo.warm_start.init_from={tmp_path / 'nope.pt'}"), tmp_path / "d", maps=maps)
 
 
 def test_masac_warm_start_fits_its_critics_before_the_first_actor_step(tmp_path):
@@ -147,11 +147,11 @@ def test_masac_warm_start_fits_its_critics_before_the_first_actor_step(tmp_path)
     src.run()
     actor = src.algo.actors[0].state_dict()
     # 2 iterations of 32 envs x 16 steps, 16 gradient steps each: 32 steps in all
-    common = ("algo.learning_starts=0", "algo.buffer_size=2048", "train.total_steps=1024",
-              f"algo.init_from={tmp_path / 'im' / 'last.pt'}")
+    common = ("algo.sac.learning_starts=0", "algo.sac.buffer_size=2048", "train.total_steps=1024",
+              f"algo.warm_start.init_from={tmp_path / 'im' / 'last.pt'}")
     moved = {}
     for warmup in (32, 16):
-        t = Trainer(small_cfg("masac", f"algo.critic_warmup_steps={warmup}", *common), tmp_path / f"m{warmup}",
+        t = Trainer(small_cfg("masac", f"algo.sac.critic_warmup_steps={warmup}", *common), tmp_path / f"m{warmup}",
                     maps=maps)
         for a in t.algo.actors:                       # the imitation actor starts every MASAC actor
             for k, v in a.state_dict().items():
@@ -164,7 +164,7 @@ def test_masac_warm_start_fits_its_critics_before_the_first_actor_step(tmp_path)
     assert moved == {32: False, 16: True}, moved     # actors wait for exactly the warm-up steps
 
 
-def test_init_team_size_any_starts_another_team_size_from_a_shared_actor(tmp_path):
+def test_warm_start_team_size_any_starts_another_team_size_from_a_shared_actor(tmp_path):
     maps = room_maps(8, 2)
     src = Trainer(_imitate_cfg("train.total_steps=256", "algo.critic_input=team"), tmp_path / "im", maps=maps)
     src.run()
@@ -173,7 +173,7 @@ def test_init_team_size_any_starts_another_team_size_from_a_shared_actor(tmp_pat
     for algo, n in (("imitate", 3), ("hct", 4)):
         extra = ("algo.critic_input=team",) if algo == "hct" else ()
         make = _imitate_cfg if algo == "imitate" else (lambda *a: small_cfg("hct", *a))
-        t = Trainer(make(f"env.num_agents={n}", "algo.init_team_size=any", f"algo.init_from={ckpt}",
+        t = Trainer(make(f"env.num_agents={n}", "algo.warm_start.team_size=any", f"algo.warm_start.init_from={ckpt}",
                          "train.total_steps=256", *extra), tmp_path / f"{algo}{n}", maps=maps)
         assert len(t.algo.actors) == (1 if algo == "imitate" else n)
         for a in t.algo.actors:
@@ -185,19 +185,19 @@ def test_init_team_size_any_starts_another_team_size_from_a_shared_actor(tmp_pat
     # a checkpoint with one actor per agent cannot say which of them the extra agents should get
     Trainer(small_cfg("hct", "train.total_steps=256"), tmp_path / "hct2", maps=maps).run()
     with pytest.raises(CheckpointError, match="from one shared actor, and this checkpoint holds 2"):
-        Trainer(small_cfg("hct", "env.num_agents=3", "algo.init_team_size=any",
-                          f"algo.init_from={tmp_path / 'hct2' / 'last.pt'}"), tmp_path / "x", maps=maps)
+        Trainer(small_cfg("hct", "env.num_agents=3", "algo.warm_start.team_size=any",
+                          f"algo.warm_start.init_from={tmp_path / 'hct2' / 'last.pt'}"), tmp_path / "x", maps=maps)
     # the default still refuses, and says how to ask for the transfer
-    with pytest.raises(CheckpointError, match="init_team_size=any"):
-        Trainer(small_cfg("hct", "env.num_agents=3", "algo.critic_input=team", f"algo.init_from={ckpt}"),
+    with pytest.raises(CheckpointError, match="algo.warm_start.team_size=any"):
+        Trainer(small_cfg("hct", "env.num_agents=3", "algo.critic_input=team", f"algo.warm_start.init_from={ckpt}"),
                 tmp_path / "y", maps=maps)
 
 
 def test_imitate_refuses_a_learned_teacher_and_too_many_probes(tmp_path):
-    with pytest.raises(ValueError, match="algo.teacher='hct'"):
-        Trainer(_imitate_cfg("algo.teacher=hct"), tmp_path / "a", maps=room_maps(4, 0))
+    with pytest.raises(ValueError, match="algo.imitation.teacher='hct'"):
+        Trainer(_imitate_cfg("algo.imitation.teacher=hct"), tmp_path / "a", maps=room_maps(4, 0))
     with pytest.raises(ValueError, match="probe_envs=16"):
-        Trainer(_imitate_cfg("algo.probe_envs=16"), tmp_path / "b", maps=room_maps(4, 0))
+        Trainer(_imitate_cfg("algo.imitation.probe_envs=16"), tmp_path / "b", maps=room_maps(4, 0))
 
 
 def _target_nll(actor, obs: torch.Tensor, targets: torch.Tensor) -> float:
@@ -208,8 +208,8 @@ def _target_nll(actor, obs: torch.Tensor, targets: torch.Tensor) -> float:
 
 
 def test_a_teacher_that_is_not_a_planner_is_refused(tmp_path):
-    with pytest.raises(ValueError, match="algo.teacher='hct'"):
-        Trainer(_imitate_cfg("algo.teacher=hct"), tmp_path / "h", maps=room_maps(8, 2))
+    with pytest.raises(ValueError, match="algo.imitation.teacher='hct'"):
+        Trainer(_imitate_cfg("algo.imitation.teacher=hct"), tmp_path / "h", maps=room_maps(8, 2))
 
 
 def test_dihedral_augment_maps_states_and_shortest_moves_together():
@@ -263,9 +263,9 @@ def test_dihedral_augment_maps_states_and_shortest_moves_together():
 
 
 def test_imitation_augment_runs_and_a_bad_value_is_refused(tmp_path):
-    cfg = _imitate_cfg("train.total_steps=512", "algo.imitation_buffer=256", "algo.imitation_augment=d4")
+    cfg = _imitate_cfg("train.total_steps=512", "algo.imitation.buffer=256", "algo.imitation.augment=d4")
     trainer = Trainer(cfg, tmp_path / "d4", maps=room_maps(8, 1))
     trainer.run()
     assert trainer.algo.augment is not None and len(_rows(tmp_path / "d4")) == 2
-    with pytest.raises(ValueError, match="algo.imitation_augment"):
-        small_cfg("imitate", "algo.imitation_augment=rot")
+    with pytest.raises(ValueError, match="algo.imitation.augment"):
+        small_cfg("imitate", "algo.imitation.augment=rot")

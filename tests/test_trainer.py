@@ -83,8 +83,8 @@ def test_short_run_beats_random_play(algo, tmp_path):
 
 def tiny_cfg(algo: str, *extra: str):
     return small_cfg(algo, "train.num_envs=8", "algo.rollout_steps=8", "algo.minibatch_size=32",
-                     "algo.ppo_epochs=2", "curriculum.patience=1", "algo.learning_starts=32",
-                     "algo.batch_size=16", "algo.updates_per_iteration=2", "algo.buffer_size=200", *extra)
+                     "algo.ppo.epochs=2", "curriculum.patience=1", "algo.sac.learning_starts=32",
+                     "algo.sac.batch_size=16", "algo.sac.updates_per_iteration=2", "algo.sac.buffer_size=200", *extra)
 
 
 def _params(trainer) -> torch.Tensor:
@@ -92,13 +92,13 @@ def _params(trainer) -> torch.Tensor:
 
 
 # imitate: its ring buffer is not checkpointed (see README), so the bit-identical resume holds without one
-RESUME_EXTRA = {"imitate": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4"],
+RESUME_EXTRA = {"imitate": ["algo.imitation.probe_envs=2", "algo.imitation.buffer=0", "algo.imitation.teacher_decay=4"],
                 # the belief teacher's tracker is planner state a resume must restore
-                "imitate+belief": ["algo.probe_envs=2", "algo.imitation_buffer=0", "algo.teacher_decay=4",
-                                   "algo.teacher=belief"],
+                "imitate+belief": ["algo.imitation.probe_envs=2", "algo.imitation.buffer=0", "algo.imitation.teacher_decay=4",
+                                   "algo.imitation.teacher=belief"],
                 # the goal-level policy's belief and goals are state a resume must restore; its actors move
                 # from the second iteration on
-                "hct_goal": ["algo.critic_warmup_iterations=1"]}
+                "hct_goal": ["algo.goal.critic_warmup_iterations=1"]}
 
 
 @pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief", "hct_goal"])
@@ -152,7 +152,7 @@ def test_resume_state_holds_no_scratch_and_is_small(tmp_path):
 def test_masac_resume_state_without_its_replay_refills_before_it_learns_again(tmp_path):
     # 8 envs x 8 steps = 64 transitions per iteration, 2 gradient steps per iteration from 128 on
     maps = room_maps(8, 2)
-    common = ("algo.learning_starts=128", "algo.replay_in_checkpoint=false")
+    common = ("algo.sac.learning_starts=128", "algo.sac.replay_in_checkpoint=false")
     first = Trainer(tiny_cfg("masac", "train.total_steps=192", *common), tmp_path / "r", maps=maps)
     first.run()
     assert first.algo.critic_steps == 4                                # iterations 2 and 3
@@ -167,7 +167,7 @@ def test_masac_resume_state_without_its_replay_refills_before_it_learns_again(tm
     assert resumed.algo.replay.size == 192
     assert not torch.equal(params, resumed.algo.parameters_vector())
     # with the default the replay is in the state, and the resumed run goes on learning at once
-    kept = Trainer(tiny_cfg("masac", "train.total_steps=192", "algo.learning_starts=128"), tmp_path / "k", maps=maps)
+    kept = Trainer(tiny_cfg("masac", "train.total_steps=192", "algo.sac.learning_starts=128"), tmp_path / "k", maps=maps)
     kept.run()
     assert load_checkpoint(tmp_path / "k" / "last.pt")["algo_state"]["replay"]["size"] == 192
 

@@ -9,20 +9,20 @@ One class, three names; what differs is the config (`configs/<name>.yaml`):
 Per iteration, read top to bottom:
   1. GAE [25] over the rollout -> A_pi(s, a) and R.
        algo.critic_input: agent   per agent, on its own reward r_i (or the team mean with
-                                  algo.team_reward), V(o_i) of its own map; truncated episodes bootstrap
+                                  algo.ppo.team_reward), V(o_i) of its own map; truncated episodes bootstrap
                                   from V of their final observation.
        algo.critic_input: team    one joint A(s, a) per environment on the team reward (mean over agents),
                                   V(s) of the team state (network.team_state: the shared map with every
                                   agent marked, plus the fraction of the step limit used). With time in
                                   the state a step limit is a true termination, so nothing is bootstrapped.
   2. A is normalised over the whole rollout (all agents) before the factor is applied.
-  3. A fresh random agent order (algo.fixed_order: false). For the m-th agent in it:
+  3. A fresh random agent order (algo.ppo.fixed_order: false). For the m-th agent in it:
         M = factor * A                                      eq. 10
-        ppo_epochs passes of minibatches (algo.minibatch_size samples) on L^policy (eq. 9) - c_ent H(pi)
+        algo.ppo.epochs passes of minibatches (algo.minibatch_size samples) on L^policy (eq. 9) - c_ent H(pi)
         factor *= pi_new(a^m|o^m) / pi_old(a^m|o^m)           after its update, detached, per sample
      With the team critic A is the joint advantage that HAPPO's derivation multiplies the factor by.
   4. The critic on L^value (eqs. 11-12): Huber with delta, value clipping with c, on normalised
-     returns when algo.value_norm.
+     returns when algo.ppo.value_norm.
 Every network step clips the global gradient norm to algo.max_grad_norm. Forward passes run under
 bf16 autocast where `train.precision` resolves to bf16 (hmasar_ti/precision.py); log-probabilities,
 values, losses and reductions stay fp32. The diagnostics of an update (losses, entropy per agent,
@@ -83,7 +83,7 @@ class HAPPO:
         self.critic = Critic.from_config(cfg, in_channels=2 if self.team_critic else 1).to(device)
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, eps=a.adam_eps)
-        self.value_norm = ValueNorm().to(device) if a.value_norm else None
+        self.value_norm = ValueNorm().to(device) if a.ppo.value_norm else None
         self.iteration = 0          # updates done (imitate's beta; in the resume state)
         self.labels = None          # the teacher labelling the rollout (imitate; bind_env)
 
@@ -201,22 +201,22 @@ class HAPPO:
         if self.team_critic:
             rewards = buf.rewards.mean(-1)                                              # (T, E) team reward
             adv, returns = compute_gae(rewards, values[..., 0], dones, truncated, last_values[:, 0],
-                                       final_values[..., 0], a.gamma, a.gae_lambda)     # (T, E) each
+                                       final_values[..., 0], a.gamma, a.ppo.gae_lambda)     # (T, E) each
             adv_agents = adv.unsqueeze(-1).expand(T, E, N)                              # (T, E, N) joint A
             critic_old, value_pred = buf.values[..., 0].reshape(B), values[..., 0]
         else:
             rewards = buf.rewards                                                       # (T, E, N)
-            if a.team_reward:
+            if a.ppo.team_reward:
                 rewards = rewards.mean(-1, keepdim=True).expand(T, E, N)
             adv_agents, returns = compute_gae(rewards, values, dones.unsqueeze(-1).expand(T, E, N),
                                               truncated.unsqueeze(-1).expand(T, E, N), last_values,
-                                              final_values, a.gamma, a.gae_lambda)   # (T, E, N) each
+                                              final_values, a.gamma, a.ppo.gae_lambda)   # (T, E, N) each
             critic_old, value_pred = buf.values.reshape(B * N), values
         diag.add("explained_variance", explained_variance(value_pred.reshape(-1), returns.reshape(-1)))
         diag.add("value_mean", value_pred.mean())
         diag.add("return_mean", returns.mean())
         # 2. normalise A over the rollout, before the factor of eq. 10
-        if a.normalize_advantages:
+        if a.ppo.normalize_advantages:
             adv_agents = normalize(adv_agents)
         return {"obs": buf.obs.view(B, N, S, S), "time_frac": buf.time_frac.reshape(B),
                 "actions": buf.actions.view(B, N), "logp": buf.logp.view(B, N), "adv": adv_agents.reshape(B, N),
@@ -275,11 +275,11 @@ class HAPPO:
                 logits = actor(obs[s:e])                                               # (c, 4)
                 logp = actor.log_prob_from_logits(logits, actions[s:e])                # (c,) fp32
                 entropy = actor.entropy_from_logits(logits)                            # (c,) fp32
-            L_policy = clipped_surrogate(logp, old_logp[s:e], M[s:e], a.clip)          # eq. 9
+            L_policy = clipped_surrogate(logp, old_logp[s:e], M[s:e], a.ppo.clip)          # eq. 9
             with torch.no_grad():
                 diag.add("policy_loss", L_policy)
                 diag.add("entropy", entropy.mean())
-                for name, value in policy_stats(logp, old_logp[s:e], a.clip).items():
+                for name, value in policy_stats(logp, old_logp[s:e], a.ppo.clip).items():
                     diag.add(name, value)
                 if agent is not None:
                     diag.add(f"entropy_agent_{agent}", entropy.mean())
@@ -291,9 +291,9 @@ class HAPPO:
             diag.add(f"grad_norm_actor_{agent}", norm)
 
     def agent_order(self, N: int) -> list[int]:
-        """The order of the sequential update: 0..N-1 with algo.fixed_order, else a fresh random one (under
+        """The order of the sequential update: 0..N-1 with algo.ppo.fixed_order, else a fresh random one (under
         torchrun rank 0's, so every rank updates the same agent)."""
-        if self.cfg.algo.fixed_order:
+        if self.cfg.algo.ppo.fixed_order:
             return list(range(N))
         order = torch.randperm(N, generator=self.gen, device=self.device).tolist()
         return order if self.world is None else self.world.broadcast(order)
@@ -314,11 +314,11 @@ class HAPPO:
         for pos, m in enumerate(self.agent_order(N)):
             self.note_factor(diag, pos, factor)
             actor, opt = self.actors[m], self.actor_opts[m]
-            for _ in range(a.ppo_epochs):
+            for _ in range(a.ppo.epochs):
                 for mb in self._minibatches(B):
                     M = weighted_advantage(factor[mb], adv[mb, m])                      # (b,) eq. 10
                     self._policy_step(actor, opt, obs[mb, m], actions[mb, m], old_logp[mb, m], M, diag, m)
-            if a.sequential:
+            if a.ppo.sequential:
                 new_logp = self._log_prob(actor, obs[:, m], actions[:, m])              # (B,) after the update
                 factor = update_factor(factor, new_logp, old_logp[:, m])                # (B,) pi_bar / pi
         diag.add("factor_std", factor.std(correction=0))
@@ -337,14 +337,14 @@ class HAPPO:
         else:
             target = returns
         flat = None if self.team_critic else obs.reshape(B * N, S, S)                  # (B*N, S, S)
-        for _ in range(a.ppo_epochs if epochs is None else epochs):
+        for _ in range(a.ppo.epochs if epochs is None else epochs):
             for mb in self._minibatches(target.shape[0]):
                 def loss_of(s: int, e: int, mb=mb) -> torch.Tensor:
                     idx = mb[s:e]
                     with self.autocast():
                         x = team_state(obs[idx], time_frac[idx]) if self.team_critic else flat[idx]
                         v = self.critic(x)                                              # (c,) fp32
-                    L_value = clipped_value_loss(v, old_values[idx], target[idx], a.value_clip, a.huber_delta)
+                    L_value = clipped_value_loss(v, old_values[idx], target[idx], a.ppo.value_clip, a.ppo.huber_delta)
                     diag.add("value_loss", L_value.detach())
                     return L_value
                 diag.add("grad_norm_critic", self._accumulated_step(self.critic_opt, self.critic, mb.numel(), loss_of))
@@ -378,7 +378,7 @@ class HAPPO:
             self.labels.load_state_dict(state.get("teacher", {}))
 
     def warm_start(self, state: dict, source: str) -> None:
-        """Start from another run's networks (`algo.init_from`): actors (one may initialise all N) and
+        """Start from another run's networks (`algo.warm_start.init_from`): actors (one may initialise all N) and
         critic and value normaliser; the optimisers stay fresh. `state` is a checkpoint's algo_state, or
         {"actors": [...]} from a model checkpoint (then the critic stays fresh)."""
         load_actors(self.actors, state["actors"], source)
@@ -387,7 +387,7 @@ class HAPPO:
             try:
                 self.critic.load_state_dict(critic)
             except RuntimeError as exc:
-                raise ValueError(f"init_from {source}: its critic does not fit this run's (algo.critic_input "
+                raise ValueError(f"algo.warm_start.init_from {source}: its critic does not fit this run's (algo.critic_input "
                                  f"must match): {str(exc).splitlines()[0]}") from None
             if self.value_norm is not None and state.get("value_norm") is not None:
                 self.value_norm.load_state_dict(state["value_norm"])

@@ -9,18 +9,18 @@ towards its goal. The rollout keeps each agent's candidates, their mask, the cho
 Per iteration, read top to bottom:
   1. GAE on the team reward with the team critic V(s) (HAPPO.advantages; algo.critic_input: team, the
      shared map with every agent marked and the share of the step limit used) -> A(s, a), normalised.
-  2. For the first algo.critic_warmup_iterations iterations the critic alone learns: the untrained
+  2. For the first algo.goal.critic_warmup_iterations iterations the critic alone learns: the untrained
      actors are the planner, and an unfitted critic's advantages would only push them off it. With
-     algo.goal_imitation_iterations = K > 0 the actors instead learn, for the first K iterations, to
+     algo.goal.imitation_iterations = K > 0 the actors instead learn, for the first K iterations, to
      imitate the planner's choice (slot 0, belief's goal) on the states their own rollouts visit
      (DAgger): the warm start of the network without the planner's utility in its logits
      (goal.prior_logits: false), the ablation of docs/goal-policy.md.
   3. A fresh random agent order; for the m-th agent in it (eq. 10):
         M = factor * A
-        ppo_epochs passes of minibatches on L^policy (eq. 9) - c_ent H(pi) + c_kl KL(pi || pi_planner)
+        algo.ppo.epochs passes of minibatches on L^policy (eq. 9) - c_ent H(pi) + c_kl KL(pi || pi_planner)
         factor *= pi_new(g^m | .) / pi_old(g^m | .)
-     pi_planner = softmax(prior / T), the untrained policy; c_kl = algo.prior_kl_coef, decaying linearly
-     to 0 over algo.prior_kl_iterations iterations. The teammates' earlier choices are part of agent m's
+     pi_planner = softmax(prior / T), the untrained policy; c_kl = algo.goal.prior_kl_coef, decaying linearly
+     to 0 over algo.goal.prior_kl_iterations iterations. The teammates' earlier choices are part of agent m's
      recorded candidates, so pi^m's ratio is computed on what it saw, and the joint ratio is the product.
   4. The critic (HAPPO.update_critic).
 """
@@ -101,16 +101,16 @@ class HCTGoal(HAPPO):
 
     def prior_kl_coef(self) -> float:
         a = self.cfg.algo
-        if a.prior_kl_iterations <= 0:
-            return float(a.prior_kl_coef)
-        return float(a.prior_kl_coef) * max(0.0, 1.0 - self.iteration / a.prior_kl_iterations)
+        if a.goal.prior_kl_iterations <= 0:
+            return float(a.goal.prior_kl_coef)
+        return float(a.goal.prior_kl_coef) * max(0.0, 1.0 - self.iteration / a.goal.prior_kl_iterations)
 
     def update(self, buf: Rollout) -> dict[str, float]:
         diag = self.diagnostics()
         x = self.advantages(buf, diag)                                              # 1.
-        if self.iteration < self.cfg.algo.goal_imitation_iterations:                # 2.
+        if self.iteration < self.cfg.algo.goal.imitation_iterations:                # 2.
             self.imitate_planner(diag)
-        elif self.iteration >= self.cfg.algo.critic_warmup_iterations:
+        elif self.iteration >= self.cfg.algo.goal.critic_warmup_iterations:
             self.update_goal_actors(x["adv"], diag)                                 # 3.
         self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag)  # 4.
         self.iteration += 1
@@ -129,7 +129,7 @@ class HCTGoal(HAPPO):
         for pos, m in enumerate(self.agent_order(N)):
             self.note_factor(diag, pos, factor)
             actor, opt = self.actors[m], self.actor_opts[m]
-            for _ in range(a.ppo_epochs):
+            for _ in range(a.ppo.epochs):
                 for mb in self._minibatches(B):
                     f, k, c, old = feats[mb, m], mask[mb, m], choice[mb, m], old_logp[mb, m]
                     M = weighted_advantage(factor[mb], adv[mb, m])                 # (b,) eq. 10
@@ -141,18 +141,18 @@ class HCTGoal(HAPPO):
                         p = logp_all.exp()
                         entropy = -masked_sum(p, logp_all)                              # (c,)
                         kl = masked_sum(p, logp_all - prior)                            # (c,) KL(pi || planner)
-                        L_policy = clipped_surrogate(logp, old[s:e], M[s:e], a.clip)   # eq. 9
+                        L_policy = clipped_surrogate(logp, old[s:e], M[s:e], a.ppo.clip)   # eq. 9
                         with torch.no_grad():
                             diag.add("policy_loss", L_policy)
                             diag.add("entropy", entropy.mean())
                             diag.add(f"entropy_agent_{m}", entropy.mean())
                             diag.add("prior_kl", kl.mean())
-                            for name, value in policy_stats(logp, old[s:e], a.clip).items():
+                            for name, value in policy_stats(logp, old[s:e], a.ppo.clip).items():
                                 diag.add(name, value)
                         return L_policy - a.entropy_coef * entropy.mean() + kl_coef * kl.mean()
 
                     diag.add(f"grad_norm_actor_{m}", self._accumulated_step(opt, actor, mb.numel(), loss_of))
-            if a.sequential:
+            if a.ppo.sequential:
                 with torch.no_grad(), self.autocast():
                     logp_all, _ = goal_log_probs(actor, feats[:, m], mask[:, m])
                 new_logp = logp_all.gather(-1, choice[:, m].unsqueeze(-1)).squeeze(-1)  # (B,) after the update
@@ -161,14 +161,14 @@ class HCTGoal(HAPPO):
 
     def imitate_planner(self, diag: Diagnostics) -> None:
         """Step 2's imitation: each actor's cross-entropy to slot 0, belief's goal, on the rows where its
-        agent had a candidate; ppo_epochs passes of minibatches."""
+        agent had a candidate; algo.ppo.epochs passes of minibatches."""
         a = self.cfg.algo
         T, E, N, C, F = self.feats.shape
         B = T * E
         feats, mask = self.feats.view(B, N, C, F), self.mask.view(B, N, C)
         for m in range(N):
             actor, opt = self.actors[m], self.actor_opts[m]
-            for _ in range(a.ppo_epochs):
+            for _ in range(a.ppo.epochs):
                 for mb in self._minibatches(B):
                     f, k = feats[mb, m], mask[mb, m]
 

@@ -1,6 +1,6 @@
 """Planner-guided warm start: DAgger (Ross, Gordon & Bagnell 2011) over the batched env.
 
-`algo.name: imitate` (configs/imitate.yaml). The actors learn to act like a planner (`algo.teacher`,
+`algo.name: imitate` (configs/imitate.yaml). The actors learn to act like a planner (`algo.imitation.teacher`,
 default `coordinated`), online, on the states that the learner itself reaches:
 
   every step     the teacher plans on the env's state (its own kernels, reading the env's tensors) and
@@ -9,21 +9,22 @@ default `coordinated`), online, on the states that the learner itself reaches:
                  beta_k = max(teacher_floor, 1 - k / teacher_decay) at iteration k. The first
                  `probe_envs` environments always act with the learner alone: their episodes give the
                  learner-alone success rate, and their states the accuracy on the learner's own states.
-  each rollout   the actor takes about `imitation_epochs` x rollout / minibatch steps (samples drawn with replacement) on
+  each rollout   the actor takes about `algo.imitation.epochs` x rollout / minibatch steps (samples drawn with
+                 replacement) on
                      L = -log P_pi(target | o) - entropy_coef * H(pi(.|o))
                  target `action`: the teacher's action (cross-entropy); target `path` (default): every
                  move that starts a shortest path to the teacher's goal (kernels/paths.shortest_moves),
                  so that -log of their summed probability does not punish the network for a tie-break
                  between equally short moves that it cannot see (the label ambiguity a first probe hit:
                  argmax agreement plateaued at ~0.5 with one-action labels).
-                 `algo.imitation_augment: d4` draws each sample under one of the grid's 8 symmetries.
+                 `algo.imitation.augment: d4` draws each sample under one of the grid's 8 symmetries.
                  The critic fits the GAE returns of the states visited (value loss only, `value_epochs`
-                 passes), so the PPO phase that starts from this checkpoint (`algo.init_from`) has a value.
+                 passes), so the PPO phase that starts from this checkpoint (`algo.warm_start.init_from`) has a value.
 
-DAgger aggregates every labelled state; here a ring buffer (`algo.imitation_buffer` environment steps,
+DAgger aggregates every labelled state; here a ring buffer (`algo.imitation.buffer` environment steps,
 observations stored as exact uint8 codes of the values, 3,600 bytes per agent at 60x60: 65,536
-steps x 2 agents = 472 MB) keeps the recent ones, and each iteration's `imitation_epochs x rollout`
-samples are drawn from it uniformly, so a state is still seen about `imitation_epochs` times in all but
+steps x 2 agents = 472 MB) keeps the recent ones, and each iteration's `algo.imitation.epochs x rollout`
+samples are drawn from it uniformly, so a state is still seen about `algo.imitation.epochs` times in all but
 its minibatches are no longer one rollout's correlated steps (buffer 0: the rollout alone). The result
 is an ordinary train checkpoint whose actors (one shared
 actor by default, `algo.share_actor: true`, which `init_from` copies into every per-agent actor) and
@@ -52,8 +53,8 @@ class ObservationCodec:
 
     def __init__(self, stale_steps: int, device):
         if stale_steps + 1 + len(MARK_VALUES) > 256:
-            raise ValueError(f"algo.imitation_buffer stores observations as uint8 codes, which needs "
-                             f"env.stale_steps <= {255 - len(MARK_VALUES)}; got {stale_steps} (set algo.imitation_buffer=0)")
+            raise ValueError(f"algo.imitation.buffer stores observations as uint8 codes, which needs "
+                             f"env.stale_steps <= {255 - len(MARK_VALUES)}; got {stale_steps} (set algo.imitation.buffer=0)")
         ages = torch.arange(stale_steps + 1, dtype=torch.float32)
         inv = torch.tensor(1.0 / stale_steps, dtype=torch.float32)
         tau = torch.tensor(0.3, dtype=torch.float32) * torch.clamp(ages * inv, max=1.0)
@@ -101,7 +102,7 @@ class LabelledStates:
 
 class DihedralAugment:
     """The 8 symmetries of the square grid (rotation by k x 90 degrees, then a mirror or not), applied to a
-    sampled state and to its target moves alike (`algo.imitation_augment: d4`). the world has them:
+    sampled state and to its target moves alike (`algo.imitation.augment: d4`). the world has them:
     4-connected moves, random walks and the teacher's shortest paths map onto themselves, so a rotated or
     mirrored state labelled with the rotated moves is as right a sample as the stored one: eight distinct
     states per stored one, for the same teacher labels, against fitting the buffer's states better than the
@@ -166,27 +167,27 @@ class Imitate(HAPPO):
         T, E, N, S = a.rollout_steps, env.num_envs, env.num_agents, env.map_size
         dev = env.device
         self.labels = TeacherLabels(self.cfg, env, T)
-        if a.probe_envs >= E:
-            raise ValueError(f"algo.probe_envs={a.probe_envs} must be below train.num_envs={E}: the other "
-                             f"environments are where the teacher acts")
+        if a.imitation.probe_envs >= E:
+            raise ValueError(f"algo.imitation.probe_envs={a.imitation.probe_envs} must be below train.num_envs={E}: "
+                             f"the other environments are where the teacher acts")
         self.probe = torch.zeros((E, 1), dtype=torch.bool, device=dev)
-        self.probe[:a.probe_envs] = True                                   # (E, 1) learner-alone envs
+        self.probe[:a.imitation.probe_envs] = True                                   # (E, 1) learner-alone envs
         self.greedy = torch.zeros((T, E, N), dtype=torch.int64, device=dev)    # the learner's argmax when it acted
         # learner-alone episodes of the last PROBE_WINDOW iterations: episodes, successes, found
         self.probe_stats = torch.zeros((PROBE_WINDOW, 3), dtype=torch.float64, device=dev)
         self.buffer = None
-        if a.imitation_buffer:
+        if a.imitation.buffer:
             shape = (S, S) if self.shared_actor else (N, S, S)
-            cap = a.imitation_buffer * (N if self.shared_actor else 1)
+            cap = a.imitation.buffer * (N if self.shared_actor else 1)
             self.buffer = LabelledStates(cap, shape, ObservationCodec(self.cfg.env.stale_steps, dev), dev)
-        self.augment = DihedralAugment(dev) if a.imitation_augment == "d4" else None
+        self.augment = DihedralAugment(dev) if a.imitation.augment == "d4" else None
 
     def beta(self) -> float:
         """The teacher's share of the acting at the current iteration."""
         a = self.cfg.algo
-        if a.teacher_decay == 0:
-            return a.teacher_floor
-        return max(a.teacher_floor, 1.0 - self.iteration / a.teacher_decay)
+        if a.imitation.teacher_decay == 0:
+            return a.imitation.teacher_floor
+        return max(a.imitation.teacher_floor, 1.0 - self.iteration / a.imitation.teacher_decay)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
@@ -249,7 +250,7 @@ class Imitate(HAPPO):
         else:
             pool = fresh[0].shape[0]
         per_step = self.minibatch(fresh[0].shape[0])
-        steps = -(-a.imitation_epochs * fresh[0].shape[0] // per_step)
+        steps = -(-a.imitation.epochs * fresh[0].shape[0] // per_step)
         owners = [(0, self.actors[0], self.actor_opts[0])] if self.shared_actor else \
             [(i, self.actors[i], self.actor_opts[i]) for i in range(N)]
         for _ in range(steps):
@@ -275,7 +276,7 @@ class Imitate(HAPPO):
                     return L_imitation - a.entropy_coef * entropy
 
                 diag.add("grad_norm_actor", self._accumulated_step(opt, actor, oi.shape[0], loss_of))
-        self.update_critic(obs, x["time_frac"], x["critic_old"], x["returns"], diag, epochs=a.value_epochs)
+        self.update_critic(obs, x["time_frac"], x["critic_old"], x["returns"], diag, epochs=a.imitation.value_epochs)
         n, succ, found = self.probe_stats.sum(0).unbind()
         diag.add("beta", self.beta())
         diag.add("probe_episodes", n)

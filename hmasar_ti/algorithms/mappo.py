@@ -28,7 +28,7 @@ class MAPPO(HAPPO):
         obs, actions = obs.reshape(B * N, S, S), actions.reshape(B * N)                 # (B*N, S, S), (B*N,)
         old_logp, adv = old_logp.reshape(B * N), adv.reshape(B * N)                     # (B*N,), (B*N,)
         actor, opt = self.actors[0], self.actor_opts[0]
-        for _ in range(a.ppo_epochs):
+        for _ in range(a.ppo.epochs):
             for mb in self._minibatches(B * N):
                 # eq. 9 with M = A; the shared actor's entropy and gradient norm land in the agent-0 columns
                 self._policy_step(actor, opt, obs[mb], actions[mb], old_logp[mb], adv[mb], diag, 0)

@@ -4,16 +4,16 @@
 - Critics: twin Q networks Q_k(o_i, a_{-i}) -> 4 values, one per own action a_i, so Q_k(o_i, a_i, a_{-i})
   is a value of the joint action; o_i is agent i's map, which already holds the whole team's
   knowledge and every agent's position (docs/rules.md §Observation). The critics are shared by the agents.
-- Target critics, Polyak-averaged with algo.tau after every gradient step.
+- Target critics, Polyak-averaged with algo.sac.tau after every gradient step.
 - One entropy temperature alpha_i per agent, tuned towards target_entropy_ratio * log 4.
 - Replay buffer on the simulator's device; every iteration the trainer's rollout is appended and
-  algo.updates_per_iteration gradient steps follow, all agents at once.
-- algo.replay_in_checkpoint: false leaves the buffer out of last.pt (a few MB instead of hundreds, so a
-  long run's resume state can be committed); a resumed run then refills it to algo.learning_starts
+  algo.sac.updates_per_iteration gradient steps follow, all agents at once.
+- algo.sac.replay_in_checkpoint: false leaves the buffer out of last.pt (a few MB instead of hundreds, so a
+  long run's resume state can be committed); a resumed run then refills it to algo.sac.learning_starts
   transitions before its next gradient step.
 - fp32 throughout: `train.precision: auto` means fp32 here (no bf16 autocast path), and bf16 is refused.
-- Warm start (algo.init_from, the imitation actor): the actors start from it, the critics fresh, and the
-  first algo.critic_warmup_steps gradient steps move the critics only, so that the first policy step
+- Warm start (algo.warm_start.init_from, the imitation actor): the actors start from it, the critics fresh, and the
+  first algo.sac.critic_warmup_steps gradient steps move the critics only, so that the first policy step
   follows a fitted Q instead of a random one.
 
 One gradient step, with b transitions (o, a, r, o', d) from the buffer (d = terminated, not truncated):
@@ -111,22 +111,22 @@ class MASAC:
         self.q1_targ, self.q2_targ = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
         for p in [*self.q1_targ.parameters(), *self.q2_targ.parameters()]:
             p.requires_grad_(False)
-        self.log_alpha = torch.full((N,), math.log(a.init_alpha), device=device, requires_grad=True)  # (N,)
-        self.target_entropy = a.target_entropy_ratio * math.log(NUM_ACTIONS)
+        self.log_alpha = torch.full((N,), math.log(a.sac.init_alpha), device=device, requires_grad=True)  # (N,)
+        self.target_entropy = a.sac.target_entropy_ratio * math.log(NUM_ACTIONS)
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.q_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=a.critic_lr, eps=a.adam_eps)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps)
-        self.replay = Replay(a.buffer_size, N, cfg.env.map_size, device, a.replay_half)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=a.sac.alpha_lr, eps=a.adam_eps)
+        self.replay = Replay(a.sac.buffer_size, N, cfg.env.map_size, device, a.sac.replay_half)
         # others[i] = the agent indices except i, (N, N-1)
         self.others = torch.tensor([[j for j in range(N) if j != i] for i in range(N)], dtype=torch.long,
                                    device=device).view(N, N - 1)
         self.env_steps = 0
-        self.critic_steps = 0          # gradient steps taken; the first algo.critic_warmup_steps move the critics only
+        self.critic_steps = 0   # gradient steps taken; the first algo.sac.critic_warmup_steps move the critics only
 
     def warm_start(self, state: dict, source: str) -> None:
-        """`algo.init_from`: the actors from another run (one shared actor, imitate's, may initialise all N);
+        """`algo.warm_start.init_from`: the actors from another run (one shared actor, imitate's, may initialise all N);
         the critics, targets and temperatures stay fresh (an on-policy V cannot start a Q), so they are fitted
-        alone for algo.critic_warmup_steps gradient steps before the first actor step moves the warm start."""
+        alone for algo.sac.critic_warmup_steps gradient steps before the first actor step moves the warm start."""
         load_actors(self.actors, state["actors"], source)
 
     # ------------------------------------------------------------------ acting
@@ -165,20 +165,21 @@ class MASAC:
         self.replay.add(buf.obs.view(T * E, N, S, S), buf.actions.view(T * E, N), buf.rewards.view(T * E, N),
                         buf.next_observations().view(T * E, N, S, S), terminal.view(T * E))
         self.env_steps += T * E
-        # the size test matters after a resume from a state without its replay (algo.replay_in_checkpoint:
+        # the size test matters after a resume from a state without its replay (algo.sac.replay_in_checkpoint:
         # false): the buffer refills before the updates go on; in a fresh run size = env_steps up to capacity
-        if (self.env_steps < a.learning_starts or self.replay.size < min(a.learning_starts, self.replay.capacity)
-                or a.updates_per_iteration == 0):
+        if (self.env_steps < a.sac.learning_starts
+                or self.replay.size < min(a.sac.learning_starts, self.replay.capacity)
+                or a.sac.updates_per_iteration == 0):
             return {}
         sums: dict[str, float] = {}
-        for _ in range(a.updates_per_iteration):
+        for _ in range(a.sac.updates_per_iteration):
             for k, v in self._gradient_step().items():
-                sums[k] = sums.get(k, 0.0) + v / a.updates_per_iteration
+                sums[k] = sums.get(k, 0.0) + v / a.sac.updates_per_iteration
         return sums
 
     def _gradient_step(self) -> dict[str, float]:
         a = self.cfg.algo
-        obs, actions, rewards, next_obs, terminal = self.replay.sample(a.batch_size, self.gen)
+        obs, actions, rewards, next_obs, terminal = self.replay.sample(a.sac.batch_size, self.gen)
         alpha = self.log_alpha.exp().detach()                                            # (N,)
         # soft target y_i
         with torch.no_grad():
@@ -197,7 +198,7 @@ class MASAC:
         nn.utils.clip_grad_norm_([*self.q1.parameters(), *self.q2.parameters()], a.max_grad_norm)
         self.q_opt.step()
         self.critic_steps += 1
-        if self.critic_steps <= a.critic_warmup_steps:      # critics alone: the actors wait for a fitted Q
+        if self.critic_steps <= a.sac.critic_warmup_steps:      # critics alone: the actors wait for a fitted Q
             self._polyak()
             return {"q_loss": float(L_q.detach()), "alpha": float(alpha.mean())}
         # actors, simultaneously
@@ -227,7 +228,7 @@ class MASAC:
         """Polyak averaging of the target critics, after every critic step."""
         for net, targ in ((self.q1, self.q1_targ), (self.q2, self.q2_targ)):
             for p_, pt in zip(net.parameters(), targ.parameters()):
-                pt.lerp_(p_, self.cfg.algo.tau)
+                pt.lerp_(p_, self.cfg.algo.sac.tau)
 
     # ------------------------------------------------------------------ state
     def policy_state(self) -> dict:
@@ -240,7 +241,7 @@ class MASAC:
                 "log_alpha": self.log_alpha.detach().clone(),
                 "actor_opts": [opt.state_dict() for opt in self.actor_opts],
                 "q_opt": self.q_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
-                "replay": self.replay.state_dict() if self.cfg.algo.replay_in_checkpoint else None,
+                "replay": self.replay.state_dict() if self.cfg.algo.sac.replay_in_checkpoint else None,
                 "env_steps": self.env_steps, "critic_steps": self.critic_steps}
 
     def load_state_dict(self, state: dict) -> None:
@@ -254,7 +255,7 @@ class MASAC:
             opt.load_state_dict(sd)
         self.q_opt.load_state_dict(state["q_opt"])
         self.alpha_opt.load_state_dict(state["alpha_opt"])
-        if state.get("replay") is not None:    # else written with algo.replay_in_checkpoint: false: it refills
+        if state.get("replay") is not None:    # else written with algo.sac.replay_in_checkpoint: false: it refills
             self.replay.load_state_dict(state["replay"])
         self.env_steps = int(state["env_steps"])
         self.critic_steps = int(state.get("critic_steps", 0))   # absent in states written before the warm-up existed

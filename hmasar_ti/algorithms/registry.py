@@ -28,9 +28,9 @@ def get_algorithm(name: str) -> type:
 
 
 def load_actors(actors, saved: list, source: str) -> None:
-    """`algo.init_from`'s actors: `saved` (state dicts) into `actors`, one each, or one saved actor into all."""
+    """`algo.warm_start.init_from`'s actors: `saved` (state dicts) into `actors`, one each, or one saved actor into all."""
     if len(saved) not in (1, len(actors)):
-        raise ValueError(f"init_from {source}: it holds {len(saved)} actors; this run has {len(actors)} "
+        raise ValueError(f"algo.warm_start.init_from {source}: it holds {len(saved)} actors; this run has {len(actors)} "
                          f"(a checkpoint with one actor may initialise them all)")
     for i, actor in enumerate(actors):
         actor.load_state_dict(saved[i if len(saved) > 1 else 0])

@@ -1,9 +1,9 @@
 """A planner that labels the states of a rollout: the teacher of DAgger (imitate.py).
 
-Every step the teacher (`algo.teacher`, any planner name) plans on the env's state, reading the env's
+Every step the teacher (`algo.imitation.teacher`, any planner name) plans on the env's state, reading the env's
 tensors with its own kernels, and writes, at rollout slot t, for every (environment, agent):
   actions[t]   its action (E, N)
-  targets[t]   the moves it counts as right (E, N, 4): with `algo.imitation_target: path` and a planner
+  targets[t]   the moves it counts as right (E, N, 4): with `algo.imitation.target: path` and a planner
                that has goals, every move that starts a shortest path to its goal
                (kernels/paths.shortest_moves), so that a loss on their summed probability does not punish
                a network for a tie-break between equally short moves that it cannot see; otherwise the
@@ -26,16 +26,16 @@ class TeacherLabels:
     def __init__(self, cfg, env, steps: int):
         a = cfg.algo
         try:
-            teacher = make_policy(a.teacher, cfg, hybrid=False)
+            teacher = make_policy(a.imitation.teacher, cfg, hybrid=False)
         except ValueError as exc:
-            raise ValueError(f"algo.teacher={a.teacher!r}: {exc}") from None
+            raise ValueError(f"algo.imitation.teacher={a.imitation.teacher!r}: {exc}") from None
         if getattr(teacher, "learned", False):
-            raise ValueError(f"algo.teacher={a.teacher!r} must be a planner")
+            raise ValueError(f"algo.imitation.teacher={a.imitation.teacher!r} must be a planner")
         teacher.reset(env)
         self.teacher, self.env = teacher, env
         self.avoid_agents = int(cfg.planner.avoid_agents)
         self.has_goal = hasattr(teacher, "goal")      # then the path set is labelled (and reported) either way
-        self.set_target = self.has_goal and a.imitation_target == "path"
+        self.set_target = self.has_goal and a.imitation.target == "path"
         T, E, N, S = steps, env.num_envs, env.num_agents, env.map_size
         dev = env.device
         self.path_sets = torch.zeros((T, E, N, 4), dtype=torch.uint8, device=dev)   # shortest-path moves

@@ -32,53 +32,57 @@ reward:
   view_offset: 1.0
 algo:
   name: masac
-  clip: 0.2
   gamma: 0.99
-  gae_lambda: 0.95
-  huber_delta: 10.0
-  value_clip: 0.2
   entropy_coef: 0.01
   max_grad_norm: 10.0
   lr: 0.0003
   critic_lr: 0.0003
   adam_eps: 1.0e-05
-  ppo_epochs: 5
   num_minibatches: 1
   minibatch_size: 0
   micro_batch: 512
   critic_input: agent
   batched_act: auto
-  init_from: ''
-  init_team_size: same
-  normalize_advantages: true
   share_actor: false
-  sequential: true
-  fixed_order: false
   rollout_steps: 8
-  value_norm: true
-  team_reward: false
   finish_bonus: 0.0
   kickstart_coef: 0.0
   kickstart_decay: 0
-  teacher: coordinated
-  teacher_decay: 20
-  teacher_floor: 0.0
-  imitation_target: path
-  imitation_epochs: 2
-  imitation_buffer: 0
-  probe_envs: 8
-  value_epochs: 2
-  buffer_size: 10000
-  replay_in_checkpoint: false
-  replay_half: true
-  batch_size: 256
-  updates_per_iteration: 16
-  learning_starts: 2000
-  tau: 0.005
-  alpha_lr: 0.0003
-  init_alpha: 0.2
-  target_entropy_ratio: 0.5
-  critic_warmup_steps: 0
+  ppo:
+    clip: 0.2
+    gae_lambda: 0.95
+    huber_delta: 10.0
+    value_clip: 0.2
+    epochs: 5
+    normalize_advantages: true
+    sequential: true
+    fixed_order: false
+    value_norm: true
+    team_reward: false
+  imitation:
+    teacher: coordinated
+    teacher_decay: 20
+    teacher_floor: 0.0
+    target: path
+    epochs: 2
+    buffer: 0
+    probe_envs: 8
+    value_epochs: 2
+  sac:
+    buffer_size: 10000
+    replay_in_checkpoint: false
+    replay_half: true
+    batch_size: 256
+    updates_per_iteration: 16
+    learning_starts: 2000
+    tau: 0.005
+    alpha_lr: 0.0003
+    init_alpha: 0.2
+    target_entropy_ratio: 0.5
+    critic_warmup_steps: 0
+  warm_start:
+    init_from: ''
+    team_size: same
 network:
   conv_channels:
   - 8
