@@ -1,5 +1,5 @@
-"""Training throughput: environment steps/s of the whole HCT loop with today's (fp32) settings and with
-the new defaults, in one run, and the actor's forward + backward time per sample in each precision.
+"""Training throughput: environment steps/s of the whole HCT loop with plain fp32 settings and with
+the shipped defaults, in one run, and the actor's forward + backward time per sample in each precision.
 
     python benchmarks/train_throughput.py [--iterations 3] [--repeats 3] [--threads 1]
         [--maps ../shared/maps/dungeon_train.npz:0:5413] [--out FILE.json] [--quick]
@@ -7,7 +7,7 @@ the new defaults, in one run, and the actor's forward + backward time per sample
 Each setting runs in its own process (the host allocator's tuning is process-wide), on configs/hct.yaml
 (64 environments x 32 steps, 2 agents, 60x60) with one warm-up iteration that is not counted:
 
-    fp32-before   what the loop was before the training-cost issue: fp32, the whole rollout as one
+    fp32-plain    the loop without its speed-ups: fp32, the whole rollout as one
                   minibatch, a critic pass per agent, no allocator tuning, N actor calls when acting
     bf16-only     the same with bf16 autocast and the allocator tuned
     defaults      configs/hct.yaml as shipped (bf16 where fast, 512-sample minibatches, the team critic)
@@ -36,10 +36,10 @@ sys.path.insert(0, str(ROOT))
 
 from bench_maps import training_maps  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
-BEFORE = ["train.precision=fp32", "algo.minibatch_size=0", "algo.micro_batch=0", "algo.critic_input=agent",
+PLAIN = ["train.precision=fp32", "algo.minibatch_size=0", "algo.micro_batch=0", "algo.critic_input=agent",
           "train.tune_allocator=false", "algo.batched_act=loop"]
 SETTINGS = {
-    "fp32-before": BEFORE,
+    "fp32-plain": PLAIN,
     "bf16-only": ["train.precision=bf16", "algo.minibatch_size=0", "algo.micro_batch=0",
                   "algo.critic_input=agent", "train.tune_allocator=true", "algo.batched_act=loop"],
     "defaults": [],
@@ -167,7 +167,7 @@ def main() -> int:
         return 0
     loops = [_spawn(s, args) for s in args.settings]
     actor = _spawn("actor:plain", args) + _spawn("actor:tuned", args)
-    base = next((r for r in loops if r["setting"] == "fp32-before"), loops[0])
+    base = next((r for r in loops if r["setting"] == "fp32-plain"), loops[0])
     print(f"HCT loop, configs/hct.yaml ({base['num_envs']} envs x {base['rollout_steps']} steps, {base['agents']} agents, "
           f"{base['map_size']}x{base['map_size']}), {base['device']}, {base['threads']} thread(s); median of "
           f"{args.repeats} x {args.iterations} iterations")

@@ -78,6 +78,9 @@ def test_step_equals_the_separate_kernels(name):
         assert seen["found"] > 0, seen
     # the repeat term's search rows are left all -1 for the next step
     assert bool((fused._repeat_dist == -1).all())
+    # the CPU structure's observation read the team map through flat views of it (flat_maps); on a
+    # backend that copies its arguments a view would be a copy of its own, so there it reads (E, H, W)
+    assert fused._step_static[-3] == (fused.taichi_arch == "cpu")
 
 
 def test_bound_launch_follows_seed_and_step_limit_changes():
@@ -129,6 +132,7 @@ def test_held_episodes_stay_as_they_ended(name):
 def test_gpu_loop_structure_equals_the_separate_kernels_on_the_cpu(name):
     fused, seen = run_pair(name, steps=40, gpu_layout=True)
     assert not fused._step_static[-2] and fused._step_static[-1]   # per-rule loops, one thread per obs element
+    assert not fused._step_static[-3]                               # the (E, H, W) team map, no flat views
     assert seen["done"] > 0 and seen["repeat"] > 0, seen
 
 

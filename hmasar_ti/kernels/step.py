@@ -18,7 +18,7 @@ import taichi as ti
 from .common import F32_2, I8_3, I32_1, I32_2, I32_3, I32_4, U8_2, U8_3, copied_in, map_of
 from .episode import place_alpha_targets, place_alpha_targets_env, start_env
 from .movement import move_env
-from .observation import F32_FLAT, write_env_observation, write_marks_n, write_observation, write_row
+from .observation import F32_FLAT, I8_MAP, I32_MAP, write_env_observation, write_marks_n, write_observation, write_row
 from .paths import repeat_term_of
 from .reward import reward_of
 from .targets import detect_env, walk_target
@@ -128,7 +128,7 @@ def restart_env(maps: ti.template(), map_start: ti.template(), free_count: ti.te
 
 @ti.kernel
 def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I32_1, disc: I32_2,
-              known: I8_3, last_seen: I32_3, episode: I32_1,
+              known: I8_3, last_seen: I32_3, known_flat: I8_MAP, last_seen_flat: I32_MAP, episode: I32_1,
               step: I32_1, found: I32_1, spawned: I32_1, step_limit: I32_1,
               known_free: I32_1, agent_pos: I32_3, history: I32_4, target_pos: I32_3, actions: I32_2,
               view_r: I32_2, sight: U8_3, collided: U8_2, repeating: U8_2, new_cells: I32_2, freshness: F32_2,
@@ -142,14 +142,18 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
               find_reward: ti.f32, view_weight: ti.f32, view_offset: ti.f32, restart_finished: ti.i32,
               num_agents: ti.template(), num_targets: ti.template(), height: ti.template(), width: ti.template(),
               ring: ti.template(), num_disc: ti.template(), alpha: ti.template(), collision_reset: ti.template(),
-              keep_final: ti.template(), per_env: ti.template(), cell_threads: ti.template()):
+              keep_final: ti.template(), flat_maps: ti.template(), per_env: ti.template(),
+              cell_threads: ti.template()):
     """SearchEnv.step after the action check. Writes obs (and, with `keep_final`, final_obs of the
     finished environments), reward, flags (3, E) uint8 = done, success, truncated, and ep_stats (3, E)
     = the finished episodes' steps, targets found and episode index (valid where done). obs is
     env.observation_argument(obs, width, cell_threads), final_obs flat (any float32 array without
     `keep_final`: it is not touched then), value_table observation.value_table's. Every tensor
-    argument is a storage of its own: no two are views of one tensor. dist rows must be all -1 on
-    entry and are left so. `per_env` (CPU) runs each environment's rules in one thread, then its
+    argument is a storage of its own, no two views of one tensor, except known_flat and last_seen_flat
+    with `flat_maps` (the CPU backend, which reads its arguments in place): flat views of known and
+    last_seen, which the CPU structure's observation reads with constant strides (indexing the (E, H,
+    W) arrays cost it a third more instructions); without `flat_maps` they are unread stand-ins. dist
+    rows must be all -1 on entry and are left so. `per_env` (CPU) runs each environment's rules in one thread, then its
     restart and observation in one thread; otherwise (GPU) one loop per rule, over agents where the
     rule is per agent, and `cell_threads` writes the observation one thread per element."""
     inv_stale = 1.0 / stale_steps
@@ -220,7 +224,12 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
             if ti.static(alpha and per_env):
                 if restart_finished:
                     place_alpha_targets_env(maps, episode, agent_pos, target_pos, queue, e, seed, exclusion_radius)
-        if ti.static(per_env):
+        if ti.static(per_env and flat_maps):
+            # known_flat and last_seen_flat are flat views of known and last_seen (the CPU reads them in
+            # place): constant strides make the observation's reads cheaper than (E, H, W) indexing
+            write_env_observation(obs, known_flat, last_seen_flat, value_table, step, agent_pos, history, e,
+                                  stale_steps, inv_stale, num_agents, height, width, ring)
+        elif ti.static(per_env):
             write_env_observation(obs, known, last_seen, value_table, step, agent_pos, history, e, stale_steps,
                                   inv_stale, num_agents, height, width, ring)
     if ti.static(alpha and not per_env):
