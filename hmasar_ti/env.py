@@ -291,10 +291,11 @@ class SearchEnv:
         # elsewhere a view is a copy of its own (Vulkan, Metal), so one-element stand-ins go unread
         flat_maps = self.taichi_arch == "cpu" and not gpu
         if flat_maps:
-            map_views = (self.known.view(-1), self.last_seen.view(-1))
+            map_views = obs_maps = (self.known.view(-1), self.last_seen.view(-1))
         else:
             map_views = (torch.zeros(1, dtype=torch.int8, device=self.device),
                          torch.zeros(1, dtype=torch.int32, device=self.device))
+            obs_maps = (self.known, self.last_seen)
         self._step_before = (self.maps, self.map_start, self.free_count, self.radius_choices, self.disc, self.known,
                               self.last_seen, *map_views, self.episode, self.step_count, self.found, self.spawned,
                               self.step_limit, self.known_free, self.agent_pos, self.history, self.target_pos)
@@ -304,7 +305,7 @@ class SearchEnv:
         # compile-time sizes and switches: one compiled step per configuration
         self._step_static = (N, self.num_targets, S, S, self.history.shape[2], len(self.disc), self.alpha,
                               self.collision_reset, self.final_obs is not None, flat_maps, not gpu, gpu)
-        self._obs_args = (*(map_views if flat_maps else (self.known, self.last_seen)), self._value_table, self.step_count, self.agent_pos, self.history,
+        self._obs_args = (*obs_maps, self._value_table, self.step_count, self.agent_pos, self.history,
                           obs)
         self._obs_static = (N, S, S, self.history.shape[2], gpu)
         self._actions = torch.zeros((E, N), dtype=torch.int32, device=self.device)

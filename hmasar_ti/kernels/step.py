@@ -153,9 +153,9 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
     with `flat_maps` (the CPU backend, which reads its arguments in place): flat views of known and
     last_seen, which the CPU structure's observation reads with constant strides (indexing the (E, H,
     W) arrays cost it a third more instructions); without `flat_maps` they are unread stand-ins. dist
-    rows must be all -1 on entry and are left so. `per_env` (CPU) runs each environment's rules in one thread, then its
-    restart and observation in one thread; otherwise (GPU) one loop per rule, over agents where the
-    rule is per agent, and `cell_threads` writes the observation one thread per element."""
+    rows must be all -1 on entry and are left so. `per_env` (CPU) runs each environment's rules in one
+    thread, then its restart and observation in one thread; otherwise (GPU) one loop per rule, over
+    agents where the rule is per agent, and `cell_threads` writes the observation one thread per element."""
     inv_stale = 1.0 / stale_steps
     num_maps = maps.shape[0]
     if ti.static(per_env):
