@@ -29,7 +29,7 @@ from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import resolve_eval_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
-from hmasar_ti.kernels import belief_search  # noqa: E402
+
 from sim_throughput import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
@@ -67,15 +67,12 @@ def main() -> None:
     tracking = (policy.tracker.state[:, 1] == 1).float().mean().item()
     actions = policy.act(env).clone()
     active = policy.active(env)
-    p = policy._params
 
     def step():
         env.step(actions)
 
     def assign():
-        belief_search.belief_actions(env.known, policy.belief, env.step_count, env.episode, env.agent_pos, active,
-                                     env.bfs_dist, env.bfs_queue, policy.integral, policy.state, policy.actions,
-                                     env.seed, *p)
+        policy.assign(env, policy.belief, active)
 
     rows = [("SearchEnv.step", step),
             ("belief update (kernels/belief.py, 1 launch)", lambda: policy.tracker.update(env, active)),

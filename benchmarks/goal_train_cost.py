@@ -46,7 +46,7 @@ def measure(algo: str, args, maps: str) -> dict:
 
     from hmasar_ti import load_config
     from hmasar_ti.config import CONFIG_DIR
-    from hmasar_ti.kernels import goal_candidates as gc
+    from hmasar_ti.kernels import belief_search, coordination, goal_candidates as gc
     from hmasar_ti.policies.planners import TargetBelief
     from hmasar_ti.precision import device_name
     from hmasar_ti.trainer import Trainer
@@ -64,9 +64,11 @@ def measure(algo: str, args, maps: str) -> dict:
         act, update = trainer.algo.act, trainer.algo.update
         trainer.algo.act = timed(timers, "act", act)
         trainer.algo.update = timed(timers, "update", update)
-        patched = {name: getattr(gc, name) for name in ("goal_search_start", "goal_round", "goal_commit", "goal_steps")}
-        for name, fn in patched.items():
-            setattr(gc, name, timed(timers, "features", fn))
+        patched = {(module, name): getattr(module, name) for module, name in
+                   ((belief_search, "belief_search_start"), (gc, "goal_round"), (gc, "goal_commit"),
+                    (coordination, "goal_steps"))}
+        for (module, name), fn in patched.items():
+            setattr(module, name, timed(timers, "features", fn))
         belief_update = TargetBelief.update
         TargetBelief.update = timed(timers, "features", belief_update)
         try:
@@ -84,8 +86,8 @@ def measure(algo: str, args, maps: str) -> dict:
                              "features": timers["features"] / wall, "network": network / wall,
                              "other": max(0.0, 1.0 - (timers["simulator"] + timers["act"] + timers["update"]) / wall)})
         finally:
-            for name, fn in patched.items():
-                setattr(gc, name, fn)
+            for (module, name), fn in patched.items():
+                setattr(module, name, fn)
             TargetBelief.update = belief_update
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     return {"algo": algo, "agents": args.agents, "num_envs": cfg.train.num_envs,

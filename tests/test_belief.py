@@ -11,7 +11,6 @@ from hmasar_ti.env import SearchEnv
 from hmasar_ti.evaluation import evaluate
 from hmasar_ti.policies import BeliefPolicy, TargetBelief, make_policy
 from hmasar_ti.kernels import belief as kb
-from hmasar_ti.kernels import belief_search as ks
 
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
 WALL, FREE, UNKNOWN = 1, 0, -1
@@ -273,10 +272,7 @@ def plan(known, bel, agents, cfg_over=()):
     bel = pad(bel, 0.0)
     pol = BeliefPolicy(cfg)
     pol.reset(env)
-    p = pol._params
-    ks.belief_actions(env.known, torch.from_numpy(bel[None].astype(np.float32)), env.step_count, env.episode,
-                      env.agent_pos, torch.ones(1, dtype=torch.uint8), env.bfs_dist, env.bfs_queue, pol.integral,
-                      pol.state, pol.actions, env.seed, *p)
+    pol.assign(env, torch.from_numpy(bel[None].astype(np.float32)), torch.ones(1, dtype=torch.uint8))
     return pol.actions[0].tolist(), pol.goal[0].tolist()
 
 

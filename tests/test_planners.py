@@ -4,12 +4,14 @@ rule, the hybrid switch, coordination, and counter-based sampling."""
 import numpy as np
 import pytest
 import torch
-from conftest import grid, make_cfg, mapset, place_agents
+import taichi as ti
+from conftest import grid, make_cfg, mapset, place_agents, random_maps
 from reference import py_bfs, py_is_frontier
 
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.policies import (POLICIES, FrontierPolicy, Hybrid, Policy, PolicyError, RescuePolicy, make_policy)
-from hmasar_ti.kernels import paths, rescue, sampling
+from hmasar_ti.kernels import assignment, belief_search, coordination, paths, rescue, sampling
+from hmasar_ti.kernels.common import I32_2, I32_3, I8_3, U8_1
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -291,6 +293,59 @@ def test_hybrid_needs_a_long_enough_history():
     env = env_on(OPEN, (4, 7), "env.view_radius=2", "hybrid.window=20")
     with pytest.raises(PolicyError, match="history_len >= 20"):
         Hybrid(Alternate(env.cfg), env.cfg).reset(env)
+
+
+# ---------------------------------------------------------------- the assignment's rounds as launches
+@ti.kernel
+def per_environment_rounds(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2, agent_pos: I32_3,
+                           state: I32_3, active: U8_1, params: assignment.PARAMS, avoid_agents: ti.i32,
+                           goal_of: ti.template()):
+    """The reference: every environment's N rounds in one thread (coordination.greedy_assignment)."""
+    for e in range(state.shape[0]):
+        if active[e]:
+            coordination.greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params,
+                                           goal_of)
+
+
+def start_search(name, policy, env, state, active):
+    if name == "coordinated":
+        coordination.coordinated_search_start(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
+                                              active, env.bfs_dist, env.bfs_queue, policy.integral, state,
+                                              *policy._start)
+    else:
+        belief_search.belief_search_start(env.known, policy.belief, env.episode, env.agent_pos, active, env.bfs_dist,
+                                          env.bfs_queue, policy.integral, state, *policy._start)
+
+
+@pytest.mark.parametrize("name,agents", [("coordinated", 2), ("coordinated", 5), ("belief", 3), ("belief", 5)])
+def test_the_rounds_as_launches_equal_one_thread_per_environment(cpu, name, agents):
+    """kernels/assignment.py's launches (one thread per agent) choose the goals and moves that
+    coordination.greedy_assignment's serial rounds choose, searches through teammates included, in
+    cramped maps where agents box each other in. belief's rank cost is on, so that a search through
+    teammates changes the later agents' scores (their rank terms read its distances)."""
+    cfg = make_cfg("env.map_size=16", f"env.num_agents={agents}", "env.scenario=beta", "env.beta_spawn=0.2",
+                   "env.max_steps=40", "env.view_radius=2", "planner.stale_weight=0.5", "planner.belief_rank_cost=0.5")
+    env = SearchEnv(cfg, random_maps(16, 16, seed=agents, wall_share=0.4), 64, seed=3)
+    env.reset()
+    policy = make_policy(name, cfg)
+    policy.reset(env)
+    active = torch.ones(env.num_envs, dtype=torch.uint8)
+    through = 0
+    for t in range(60):
+        before = policy.state.clone()
+        actions = policy.act(env).clone()
+        through += int((policy.state[..., coordination.THROUGH] == 1).sum())
+        ref = before.clone()
+        start_search(name, policy, env, ref, active)
+        per_environment_rounds(env.known, env.bfs_dist, env.bfs_queue, policy.integral, env.agent_pos, ref, active,
+                               policy.rounds.params, int(cfg.planner.avoid_agents), policy.rounds.goal_of)
+        ref_actions = torch.zeros_like(actions)
+        coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist, ref,
+                                ref_actions, env.seed)
+        assert torch.equal(ref[..., coordination.GOAL], policy.state[..., coordination.GOAL]), t
+        assert torch.equal(ref_actions, actions), t
+        env.step(actions)
+    assert through > 0   # the searches through teammates happened
 
 
 # ---------------------------------------------------------------- sampling

@@ -97,6 +97,36 @@ def test_fast_math_cannot_change_in_a_running_process():
         init_taichi("cpu", fast_math=False)
 
 
+# the planners that assign goals in rounds, with 5 agents on 60 x 60 maps: each environment's rounds
+# in one thread would loop past what the software device allows one invocation (docs/gpu.md)
+PLANNER_EVAL = ["--policy", "coordinated,belief", "--no-hybrid", "--no-progress", "fast_math=false",
+                "eval.maps=generated:4:5", "eval.episodes=4", "eval.num_envs=4", "eval.agents=[5]"]
+
+
+def evaluate_on(device: str, out) -> list:
+    import json
+    run = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *PLANNER_EVAL, f"device={device}",
+                          "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert f"Taichi kernels run on {device}" in run.stderr or device == "cpu"
+    return json.loads(out.read_text())["results"]
+
+
+def test_planner_episodes_on_vulkan_equal_the_cpu_backend(tmp_path):
+    """coordinated and belief with 5 agents: every episode's steps and targets found equal on both backends."""
+    from conftest import taichi_backend
+    reason = taichi_backend("vulkan")
+    if reason:
+        pytest.skip(reason)
+    cpu, gpu = evaluate_on("cpu", tmp_path / "cpu.json"), evaluate_on("vulkan", tmp_path / "vulkan.json")
+    assert [(r["policy"], r["scenario"], r["agents"]) for r in cpu] == \
+        [(r["policy"], r["scenario"], r["agents"]) for r in gpu] and len(cpu) == 4
+    for a, b in zip(cpu, gpu):
+        assert a["SR"] > 0, a["policy"]   # the planners find targets here
+        assert (a["episode_steps"], a["episode_found"]) == (b["episode_steps"], b["episode_found"]), \
+            (a["policy"], a["scenario"])
+
+
 # the rule tests, the reference trajectories, the fused step against the per-rule reference, and
 # the batch-size independence of evaluation, run again with every make_cfg config on Vulkan
 RULE_TESTS = ["tests/test_env_rules.py", "tests/test_env_reference.py",

@@ -23,11 +23,10 @@ redone every step; a hysteresis factor keeps an agent on its goal against near t
 """
 import taichi as ti
 
-from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
-# the state columns, steps 1 and 4 and the greedy assignment of step 3 are coordination's (FRONTIER is
-# unused here); this module brings the utility
-from .coordination import (ASSIGNED, GOAL, I64_3, REACHED, STATE_COLUMNS, greedy_assignment,  # noqa: F401
-                           search_from_agent, step_towards_goals, window_sum)
+from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, U8_1
+# the state columns and steps 1 and 4 are coordination's (FRONTIER is unused here), the rounds of step 3
+# kernels/assignment.py's; this module brings the tables and the utility
+from .coordination import ASSIGNED, GOAL, I64_3, STATE_COLUMNS, search_from_agent, window_sum  # noqa: F401
 from .paths import NEIGHBOURS, NO_CELL, is_frontier
 
 MASS_UNIT = 1_000_000   # integer units of one expected target
@@ -141,7 +140,7 @@ def goal_utility(dist: ti.template(), e: ti.i32, a: ti.i32, cell: ti.i32, gain: 
 @ti.func
 def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
               state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32,
-              params: ti.math.ivec4) -> I64_3:
+              params: ti.template()) -> I64_3:
     """(cell, utility numerator, utility denominator) of the agent's best goal (goal_utility); NO_CELL if
     none. params = (radius, offset, hysteresis_milli, rank_milli)."""
     num_agents = state.shape[1]
@@ -161,20 +160,14 @@ def best_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), i
 
 
 @ti.kernel
-def belief_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1,
-                   dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3, actions: I32_2, seed: ti.u32,
-                   radius: ti.i32, offset: ti.i32, unknown_milli: ti.i32, explore_mass: ti.i32,
-                   hysteresis_milli: ti.i32, rank_milli: ti.i32, avoid_agents: ti.i32):
-    """actions[e, a] for every agent of the active environments (see the module docstring).
-
-    integral: (E, LAYERS * (H+1) * (W+1)) scratch for the summed-area tables."""
-    copied_in(actions)   # written for the active environments only, never read
-    for e, a in actions:
+def belief_search_start(known: I8_3, belief: F32_3, episode: I32_1, agent_pos: I32_3, active: U8_1, dist: I32_3,
+                        queue: I32_3, integral: I32_2, state: I32_3, unknown_milli: ti.i32, explore_mass: ti.i32,
+                        avoid_agents: ti.i32):
+    """Step 1 for every active environment (state's GOAL keeps the previous step's goal: the hysteresis)."""
+    for e, a in ti.ndrange(agent_pos.shape[0], agent_pos.shape[1]):
         if active[e]:
             search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
-    for e in range(actions.shape[0]):
+            state[e, a, ASSIGNED] = 0
+    for e in range(agent_pos.shape[0]):
         if active[e]:
             belief_tables(known, belief, integral, e, unknown_milli, explore_mass)
-            greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
-                              ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli), best_goal)
-            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

@@ -29,6 +29,12 @@ Per environment, every step:
 With stale_weight 0 (the default) the planner works frontiers first and stale cells once the map
 is explored; a positive weight mixes re-search into the exploration. A step costs N BFS plus
 O(N^3 * reached cells) look-ups per environment.
+
+The planner's launches: `coordinated_search_start` (steps 1-2), the rounds of step 3 as
+kernels/assignment.py runs them (one thread per agent, `coordinated_goal` scoring), `goal_steps`.
+`greedy_assignment` / `assign_rounds` are the same rounds in one thread per environment, which the
+planners that re-score a winner's goal by a rollout (kernels/lookahead.py) or pre-assign agents
+(kernels/oracle.py) use.
 """
 import taichi as ti
 
@@ -264,27 +270,24 @@ def step_towards_goals(known: ti.template(), dist: ti.template(), agent_pos: ti.
 
 
 @ti.kernel
-def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent_pos: I32_3,
-                        active: U8_1, dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3, actions: I32_2,
-                        seed: ti.u32, stale_steps: ti.i32, radius: ti.i32, stale_milli: ti.i32,
-                        beta_milli: ti.i32, stale_beta_milli: ti.i32, hysteresis_milli: ti.i32, rank_milli: ti.i32,
-                        avoid_agents: ti.i32):
-    """actions[e, a] for every agent of the active environments (see the module docstring).
+def coordinated_search_start(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32_1, agent_pos: I32_3,
+                             active: U8_1, dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3,
+                             stale_steps: ti.i32, stale_milli: ti.i32, avoid_agents: ti.i32):
+    """Steps 1-2 for every active environment (see the module docstring), every agent unassigned; the
+    assignment's rounds follow (kernels/assignment.py), then `goal_steps`.
 
     integral: (E, 2 * (H+1) * (W+1)) scratch for the two summed-area tables (unknown, stale)."""
-    copied_in(actions)   # written for the active environments only, never read
     height = known.shape[1]
     width = known.shape[2]
     stride = width + 1
     layer = (height + 1) * stride
     num_agents = agent_pos.shape[1]
-    # 1. the BFS of every (environment, agent), in parallel
-    for e, a in actions:
+    for e, a in ti.ndrange(agent_pos.shape[0], num_agents):   # the BFS of every (environment, agent)
         if active[e]:
             res = search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
             state[e, a, FRONTIER] = res[1]
-    # 2-3. per environment: the value tables and the sequential assignment
-    for e in range(actions.shape[0]):
+            state[e, a, ASSIGNED] = 0
+    for e in range(agent_pos.shape[0]):
         if active[e]:
             now = step[e]
             explored = 1
@@ -292,7 +295,6 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
                 if state[e, a, FRONTIER] >= 0:
                     explored = 0
             weight = UNIT if explored else stale_milli
-            cost = stale_beta_milli if explored else beta_milli
             for c in range(stride):
                 integral[e, c] = 0
                 integral[e, layer + c] = 0
@@ -305,6 +307,30 @@ def coordinated_actions(known: I8_3, last_seen: I32_3, step: I32_1, episode: I32
                     at = (r + 1) * stride + c + 1
                     integral[e, at] = integral[e, at - stride] + row[0]
                     integral[e, layer + at] = integral[e, layer + at - stride] + row[1]
-            greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
-                              ti.math.ivec4(radius, cost, hysteresis_milli, rank_milli), best_goal)
-            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, now, e)
+
+
+@ti.func
+def coordinated_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
+                     state: ti.template(), e: ti.i32, a: ti.i32, reached: ti.i32, previous: ti.i32,
+                     params: ti.template()) -> I64_3:
+    """best_goal with the distance cost of this step: the stale one once no agent's BFS reached a
+    frontier (step 2; a search through teammates leaves FRONTIER as the first BFS found it).
+    params = (radius, beta_milli, hysteresis_milli, rank_milli, stale_beta_milli)."""
+    explored = 1
+    for b in range(state.shape[1]):
+        if state[e, b, FRONTIER] >= 0:
+            explored = 0
+    cost = params[4] if explored else params[1]
+    return best_goal(known, dist, queue, integral, state, e, a, reached, previous,
+                     ti.math.ivec4(params[0], cost, params[2], params[3]))
+
+
+@ti.kernel
+def goal_steps(known: I8_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1, dist: I32_3, state: I32_3,
+               actions: I32_2, seed: ti.u32):
+    """The last step of a goal-assigning planner: actions[e, a] of every active environment (the first
+    action of a shortest path to its goal, random without one)."""
+    copied_in(actions)   # written for the active environments only, never read
+    for e in range(actions.shape[0]):
+        if active[e]:
+            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

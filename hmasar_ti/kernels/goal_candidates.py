@@ -3,8 +3,8 @@
 The policy decides as the `belief` planner does (kernels/belief_search.py), round by round, and leaves
 each round's choice of goal to a network:
 
-1. `goal_search_start`: the BFS of every agent (teammates blocked where avoid_agents), the belief's
-   summed-area tables, every agent unassigned: belief's steps 1-2;
+1. `belief_search.belief_search_start`: the BFS of every agent (teammates blocked where avoid_agents),
+   the belief's summed-area tables, every agent unassigned: belief's steps 1-2;
 2. N times `goal_round`, then the network, then `goal_commit`. The round's agent is Burgard's
    winner under belief's utility (the unassigned agent whose best goal is best, kernels/coordination.
    round_winner). Its candidates: slot 0 that best goal; slots 1..C-1 the reached cells of next
@@ -12,7 +12,7 @@ each round's choice of goal to a network:
    that the slots are distinct places rather than the neighbours of one peak. Every candidate gets
    FEATURES numbers (below). `goal_commit` gives the agent the candidate the network chose; the
    next round's gains discount it as an assigned teammate's goal;
-3. `goal_steps`: every agent takes the first action of a shortest path to its goal (random without
+3. `coordination.goal_steps`: every agent takes the first action of a shortest path to its goal (random without
    one), as `belief`.
 
 Choosing slot 0 in every round is `belief` exactly: the same winners, the same goals, the same moves.
@@ -23,7 +23,7 @@ import taichi as ti
 
 from .belief_search import BEHIND, MASS_UNIT, OPEN, SEEN, belief_tables, best_goal, gain_parts, goal_utility
 from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
-from .coordination import ASSIGNED, GOAL, REACHED, round_winner, search_from_agent, step_towards_goals
+from .coordination import ASSIGNED, GOAL, REACHED, round_winner
 from .paths import NO_CELL, is_frontier
 
 MAX_CANDIDATES = 16     # the most candidates per decision (goal.candidates)
@@ -46,20 +46,6 @@ F_ROUND = 11      # this round's index / N (how many teammates have chosen)
 F_TIME = 12       # step / env.max_steps
 F_FOUND = 13      # targets found so far / env.num_targets
 FEATURES = 14
-
-
-@ti.kernel
-def goal_search_start(known: I8_3, belief: F32_3, episode: I32_1, agent_pos: I32_3, active: U8_1, dist: I32_3,
-                      queue: I32_3, integral: I32_2, state: I32_3, unknown_milli: ti.i32, explore_mass: ti.i32,
-                      avoid_agents: ti.i32):
-    """Step 1 for every active environment (state's GOAL keeps the previous step's goal: the hysteresis)."""
-    for e, a in ti.ndrange(agent_pos.shape[0], agent_pos.shape[1]):
-        if active[e]:
-            search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
-            state[e, a, ASSIGNED] = 0
-    for e in range(agent_pos.shape[0]):
-        if active[e]:
-            belief_tables(known, belief, integral, e, unknown_milli, explore_mass)
 
 
 @ti.func
@@ -182,13 +168,3 @@ def goal_commit(active: U8_1, state: I32_3, round_agent: I32_1, cand: I32_2, cho
         if active[e] and a >= 0:
             state[e, a, GOAL] = cand[e, ti.cast(choice[e], ti.i32)]
             state[e, a, ASSIGNED] = 1
-
-
-@ti.kernel
-def goal_steps(known: I8_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1, dist: I32_3, state: I32_3,
-               actions: I32_2, seed: ti.u32):
-    """Step 3: actions[e, a] of every active environment."""
-    copied_in(actions)   # written for the active environments only, never read
-    for e in range(actions.shape[0]):
-        if active[e]:
-            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

@@ -2,7 +2,8 @@
 observe, every active target's true position (`target_pos`) and the true map (`maps`), to measure
 how far above the planners a team could get.
 
-Per environment, every step (one launch):
+Per environment, every step (`oracle_search_start`, the belief rounds of kernels/assignment.py,
+`oracle_steps`):
 
 1. every agent's BFS over the known free cells, as `belief` (kernels/belief_search.py); and, once a
    target is active, its BFS over the true map's free cells, teammates' cells blocked with
@@ -21,9 +22,9 @@ With no active target the actions are `belief`'s exactly.
 """
 import taichi as ti
 
-from .belief_search import belief_tables, best_goal
+from .belief_search import belief_tables
 from .common import F32_3, I32_1, I32_2, I32_3, I8_3, U8_1, U8_3, copied_in
-from .coordination import ASSIGNED, GOAL, assign_rounds, keep_goal, search_from_agent, step_towards_goals
+from .coordination import ASSIGNED, GOAL, search_from_agent, step_towards_goals
 from .paths import first_step, grid_bfs
 
 NO_TARGET = -1
@@ -80,19 +81,17 @@ def pair_targets(tdist: ti.template(), target_pos: ti.template(), chase: ti.temp
 
 
 @ti.kernel
-def oracle_actions(maps: U8_3, known: I8_3, belief: F32_3, target_pos: I32_3, step: I32_1, episode: I32_1,
-                   agent_pos: I32_3, active: U8_1, dist: I32_3, queue: I32_3, tdist: I32_3, tqueue: I32_3,
-                   integral: I32_2, state: I32_3, chase: I32_2, actions: I32_2, seed: ti.u32, radius: ti.i32,
-                   offset: ti.i32, unknown_milli: ti.i32, explore_mass: ti.i32, hysteresis_milli: ti.i32,
-                   rank_milli: ti.i32, avoid_agents: ti.i32):
-    """actions[e, a] for every agent of the active environments (see the module docstring).
+def oracle_search_start(maps: U8_3, known: I8_3, belief: F32_3, target_pos: I32_3, episode: I32_1,
+                        agent_pos: I32_3, active: U8_1, dist: I32_3, queue: I32_3, tdist: I32_3, tqueue: I32_3,
+                        integral: I32_2, state: I32_3, chase: I32_2, unknown_milli: ti.i32, explore_mass: ti.i32,
+                        avoid_agents: ti.i32):
+    """Steps 1-2 for every active environment, and step 3's start: the paired agents assigned their
+    targets' cells, the others unassigned; the belief rounds follow (kernels/assignment.py with
+    belief_search.best_goal), then `oracle_steps`.
 
-    tdist, tqueue: (E, N, H*W) scratch of the true-map BFS; chase: (E, N) the paired target (out);
-    the other arguments as kernels/belief_search.belief_actions takes them."""
-    copied_in(actions)   # written for the active environments only, never read
-    height = known.shape[1]
+    tdist, tqueue: (E, N, H*W) scratch of the true-map BFS; chase: (E, N) the paired target (out)."""
     width = known.shape[2]
-    for e, a in actions:
+    for e, a in ti.ndrange(agent_pos.shape[0], agent_pos.shape[1]):
         if active[e]:
             search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
             any_target = 0
@@ -105,7 +104,7 @@ def oracle_actions(maps: U8_3, known: I8_3, belief: F32_3, target_pos: I32_3, st
                 grid_bfs(maps, m, tdist, tqueue, e, a, src, -1, 0, agent_pos, e, avoid_agents, 0)
                 if avoid_agents and not reaches_a_target(tdist, target_pos, e, a, width):
                     grid_bfs(maps, m, tdist, tqueue, e, a, src, -1, 0, agent_pos, e, 0, 0)
-    for e in range(actions.shape[0]):
+    for e in range(agent_pos.shape[0]):
         if active[e]:
             pair_targets(tdist, target_pos, chase, e, width)
             for a in range(agent_pos.shape[1]):
@@ -115,8 +114,18 @@ def oracle_actions(maps: U8_3, known: I8_3, belief: F32_3, target_pos: I32_3, st
                     state[e, a, ASSIGNED] = 1
                     state[e, a, GOAL] = target_cell(target_pos, e, k, width)
             belief_tables(known, belief, integral, e, unknown_milli, explore_mass)
-            assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
-                          ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli), best_goal, keep_goal, 0)
+
+
+@ti.kernel
+def oracle_steps(known: I8_3, target_pos: I32_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1,
+                 dist: I32_3, tdist: I32_3, state: I32_3, chase: I32_2, actions: I32_2, seed: ti.u32):
+    """The moves: `belief`'s towards the goals, a paired agent's first step of a shortest true-map path to its
+    target's cell instead."""
+    copied_in(actions)   # written for the active environments only, never read
+    height = known.shape[1]
+    width = known.shape[2]
+    for e in range(actions.shape[0]):
+        if active[e]:
             step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)
             for a in range(agent_pos.shape[1]):
                 k = chase[e, a]

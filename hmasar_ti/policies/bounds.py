@@ -29,7 +29,12 @@ class OraclePolicy(BeliefPolicy):
         self._check(env)
         active = self.active(env)
         self.tracker.update(env, active)
-        oracle.oracle_actions(env.maps, env.known, self.tracker.belief, env.target_pos, env.step_count, env.episode,
-                              env.agent_pos, active, env.bfs_dist, env.bfs_queue, self.true_dist, self.true_queue,
-                              self.integral, self.state, self.chase, self.actions, env.seed, *self._params)
+        unknown_milli, explore_mass, avoid = self._start
+        oracle.oracle_search_start(env.maps, env.known, self.tracker.belief, env.target_pos, env.episode,
+                                   env.agent_pos, active, env.bfs_dist, env.bfs_queue, self.true_dist,
+                                   self.true_queue, self.integral, self.state, self.chase, unknown_milli,
+                                   explore_mass, avoid)
+        self.rounds.assign(env, self.integral, self.state, active)
+        oracle.oracle_steps(env.known, env.target_pos, env.step_count, env.episode, env.agent_pos, active,
+                            env.bfs_dist, self.true_dist, self.state, self.chase, self.actions, env.seed)
         return self.actions

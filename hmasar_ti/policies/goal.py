@@ -14,7 +14,7 @@ from typing import Callable
 import torch
 
 from ..config import Config
-from ..kernels import belief_search, goal_candidates as gc
+from ..kernels import belief_search, coordination, goal_candidates as gc
 from .base import Policy, PolicyError
 from .planners import TargetBelief
 
@@ -62,8 +62,8 @@ class GoalRounds:
         """(E, N) int32 actions of the active environments (active (E,) uint8), every round's goal from
         `choose`."""
         self.tracker.update(env, active)
-        gc.goal_search_start(env.known, self.tracker.belief, env.episode, env.agent_pos, active, env.bfs_dist,
-                             env.bfs_queue, self.integral, self.state, self.unknown_milli, self.explore_mass,
+        belief_search.belief_search_start(env.known, self.tracker.belief, env.episode, env.agent_pos, active,
+                                          env.bfs_dist, env.bfs_queue, self.integral, self.state, self.unknown_milli, self.explore_mass,
                              self.avoid_agents)
         for r in range(env.num_agents):
             gc.goal_round(env.known, env.last_seen, env.step_count, env.found, env.agent_pos, active, env.bfs_dist,
@@ -73,8 +73,8 @@ class GoalRounds:
                           self.num_targets)
             choice = choose(r, self.round_agent, self.cand, self.feats)
             gc.goal_commit(active, self.state, self.round_agent, self.cand, choice.contiguous())
-        gc.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist, self.state,
-                      self.actions, env.seed)
+        coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist,
+                                self.state, self.actions, env.seed)
         return self.actions
 
     @property

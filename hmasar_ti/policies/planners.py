@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import torch
 
-from ..kernels import belief, belief_search, coordination, lookahead, paths, rescue, sampling
+from ..kernels import assignment, belief, belief_search, coordination, lookahead, paths, rescue, sampling
 
 from ..config import Config
 from .base import Policy, PolicyError, register_policy
@@ -66,6 +66,33 @@ class RescuePolicy(Policy):
         return self.actions
 
 
+class GoalRounds:
+    """Burgard's greedy assignment of a goal-assigning planner as launches (kernels/assignment.py): N rounds,
+    each the unassigned agents' best goals in parallel (goal_of), the searches through teammates in index
+    order (with avoid_agents), and the round winner's goal."""
+
+    def __init__(self, env, goal_of, params, avoid_agents: bool):
+        E, N = env.num_envs, env.num_agents
+        self.score = torch.zeros((E, N, 3), dtype=torch.int64, device=env.device)
+        self.pending = torch.full((E,), -1, dtype=torch.int32, device=env.device)
+        self.goal_of = goal_of
+        self.params = assignment.PARAMS(*(list(params) + [0] * (5 - len(params))))
+        self.avoid_agents = bool(avoid_agents)
+
+    def assign(self, env, integral: torch.Tensor, state: torch.Tensor, active: torch.Tensor) -> None:
+        """Every agent of the active environments gets state[..., GOAL] (the search-start kernel has run)."""
+        args = (env.known, env.bfs_dist, env.bfs_queue, integral)
+        N = env.num_agents
+        for r in range(N):
+            assignment.round_scores(*args, state, self.score, active, self.params, self.goal_of)
+            if self.avoid_agents:   # at most one search through teammates per unassigned agent
+                for _ in range(N - r):
+                    assignment.round_through(*args, env.agent_pos, state, self.score, self.pending, active,
+                                             self.params, self.goal_of)
+            assignment.round_take(*args, state, self.score, self.pending, active, self.params, self.goal_of,
+                                  coordination.keep_goal, 0)
+
+
 @register_policy("coordinated")
 class CoordinatedPolicy(Policy):
     """Burgard-style coordinated goal assignment over frontiers and stale cells (kernels/coordination.py)."""
@@ -76,10 +103,11 @@ class CoordinatedPolicy(Policy):
         self.state = torch.full((E, N, coordination.STATE_COLUMNS), -1, dtype=torch.int32, device=env.device)
         self.integral = torch.zeros((E, 2 * (S + 1) * (S + 1)), dtype=torch.int32, device=env.device)
         p = self.cfg.planner
-        self._params = (int(p.gain_radius), round(p.stale_weight * coordination.UNIT),
-                        round(p.distance_cost * coordination.UNIT), round(p.stale_distance_cost * coordination.UNIT),
-                        round(p.hysteresis * coordination.UNIT),
-                        round(p.rank_cost * coordination.UNIT), int(p.avoid_agents))
+        self._start = (env.cfg.env.stale_steps, round(p.stale_weight * coordination.UNIT), int(p.avoid_agents))
+        self.rounds = GoalRounds(env, coordination.coordinated_goal,
+                                 (int(p.gain_radius), round(p.distance_cost * coordination.UNIT),
+                                  round(p.hysteresis * coordination.UNIT), round(p.rank_cost * coordination.UNIT),
+                                  round(p.stale_distance_cost * coordination.UNIT)), p.avoid_agents)
 
     @property
     def goal(self) -> torch.Tensor:
@@ -87,9 +115,13 @@ class CoordinatedPolicy(Policy):
 
     def act(self, env) -> torch.Tensor:
         self._check(env)
-        coordination.coordinated_actions(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
-                                         self.active(env), env.bfs_dist, env.bfs_queue, self.integral, self.state,
-                                         self.actions, env.seed, env.cfg.env.stale_steps, *self._params)
+        active = self.active(env)
+        coordination.coordinated_search_start(env.known, env.last_seen, env.step_count, env.episode, env.agent_pos,
+                                              active, env.bfs_dist, env.bfs_queue, self.integral, self.state,
+                                              *self._start)
+        self.rounds.assign(env, self.integral, self.state, active)
+        coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist,
+                                self.state, self.actions, env.seed)
         return self.actions
 
 
@@ -130,6 +162,9 @@ class BeliefPolicy(Policy):
         self._params = (int(p.belief_radius), int(p.belief_offset), round(p.belief_unknown_weight * 1000),
                         round(p.belief_explore * belief_search.MASS_UNIT), round(p.belief_hysteresis * 1000),
                         round(p.belief_rank_cost * 1000), int(p.avoid_agents))
+        radius, offset, unknown_milli, explore_mass, hysteresis_milli, rank_milli, avoid = self._params
+        self._start = (unknown_milli, explore_mass, avoid)
+        self.rounds = GoalRounds(env, belief_search.best_goal, (radius, offset, hysteresis_milli, rank_milli), avoid)
 
     @property
     def belief(self) -> torch.Tensor:
@@ -139,14 +174,20 @@ class BeliefPolicy(Policy):
     def goal(self) -> torch.Tensor:
         return self.state[..., belief_search.GOAL]
 
+    def assign(self, env, belief: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        """The actions of the active environments under `belief` (E, H, W): the search, the rounds, the moves."""
+        belief_search.belief_search_start(env.known, belief, env.episode, env.agent_pos, active, env.bfs_dist,
+                                          env.bfs_queue, self.integral, self.state, *self._start)
+        self.rounds.assign(env, self.integral, self.state, active)
+        coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist,
+                                self.state, self.actions, env.seed)
+        return self.actions
+
     def act(self, env) -> torch.Tensor:
         self._check(env)
         active = self.active(env)
         self.tracker.update(env, active)
-        belief_search.belief_actions(env.known, self.tracker.belief, env.step_count, env.episode, env.agent_pos,
-                                     active, env.bfs_dist, env.bfs_queue, self.integral, self.state, self.actions,
-                                     env.seed, *self._params)
-        return self.actions
+        return self.assign(env, self.tracker.belief, active)
 
 
 
