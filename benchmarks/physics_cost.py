@@ -10,7 +10,7 @@ eval.maps (default configs/eval.yaml: the validation maps) with --physics mujoco
 
 run: python benchmarks/physics_cost.py [--policy coordinated] [--episodes 5] [--scenarios alpha]
      [--cells 0.25,0.30,0.35] [--robots turtlebot3_burger,turtlebot3_waffle_pi] [--ramp profile]
-     [--out benchmarks/results/physics_cost.json]
+     [--no-wait-for-leader] [--out benchmarks/results/physics_cost.json]
 """
 from __future__ import annotations
 
@@ -43,6 +43,8 @@ def main(argv=None) -> int:
     p.add_argument("--robots", default="turtlebot3_burger,turtlebot3_waffle_pi")
     p.add_argument("--ramp", default="profile")
     p.add_argument("--period-large", type=float, default=4.0)
+    p.add_argument("--wait-for-leader", action=argparse.BooleanOptionalAction, default=True,
+                   help="robot.wait_for_leader (default on): a follower waits for its leader's drive")
     p.add_argument("--out")
     args = p.parse_args(argv)
     runs = []
@@ -53,12 +55,14 @@ def main(argv=None) -> int:
             cfg = load_config(CONFIG_DIR / "eval.yaml", [f"eval.episodes={args.episodes}",
                                                          f"eval.num_envs={args.episodes}",
                                                          f"eval.scenarios=[{args.scenarios}]", "eval.agents=[2]",
-                                                         f"robot.cell_size_m={cell}", f"robot.step_period_s={period}"])
+                                                         f"robot.cell_size_m={cell}", f"robot.step_period_s={period}",
+                                                         f"robot.wait_for_leader={str(args.wait_for_leader).lower()}"])
             with tempfile.TemporaryDirectory() as tmp:
                 evaluate(cfg, [args.policy], hybrid=args.hybrid, progress=False, robot=robot, export_dir=tmp,
                          export_episodes=args.episodes, export_format="csv", physics="mujoco",
                          physics_ramp=args.ramp, physics_report=runs.append, notice=lambda m: None)
             runs[-1]["step_period_s"] = period
+            runs[-1]["wait_for_leader"] = args.wait_for_leader
             print(format_physics(runs[-1:]).splitlines()[-1], flush=True)
     print(format_physics(runs))
     wall = time.perf_counter() - t0

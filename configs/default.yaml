@@ -137,6 +137,7 @@ robot:
   cell_size_m: 0.25       # side of one grid cell in metres (a 60x60 map is 15 m x 15 m)
   step_period_s: 3.5      # seconds per env step: 3.5 s is the shortest half second that fits the slowest step (180 deg turn + one 0.25 m cell) of both profiles (Burger 3.23 s, Waffle Pi 3.37 s)
   control_dt_s: 0.01      # control period of the base controller in the Euler replay (100 Hz; the slowest step must fit 4096 periods)
+  wait_for_leader: true   # timed plans (export, physics replay, bags, live team): a robot entering the cell a teammate leaves in the same step starts its drive when the teammate's starts, so the two bodies do not meet; false = every robot starts at the step's start
 
 eval:                     # evaluate.py (docs/rules.md §Metrics, §Interfaces); the evaluation always runs env.collision: forbid
   maps: "../shared/maps/dungeon_train.npz:5413:5663"  # any load_maps source; a relative path as given where it exists, else from the repo root

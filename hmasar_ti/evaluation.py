@@ -50,7 +50,7 @@ from .env import SearchEnv
 from .intervals import metric_intervals
 from .maps import MapSet, resolve_eval_maps
 from .policies import POLICIES, PolicyError, make_policy, policy_checkpoint
-from .robot import RUN_KEYS, RobotProfile, load_robot
+from .robot import RUN_KEYS, SWITCH_KEYS, RobotProfile, load_robot
 from .robot_tracker import RobotTracker, moved_cells
 
 METRICS = ("SR", "ASC", "VSC", "AFT", "VFT")
@@ -139,7 +139,7 @@ def robot_profile(cfg: Config, name: str | None = None) -> RobotProfile:
     """The robot profile `name` (default cfg.robot.profile) with the config's robot settings
     (cell_size_m, step_period_s, control_dt_s); an unknown name is a RobotError (a ConfigError)."""
     section = cfg.robot
-    return load_robot(name or section.profile, {k: section[k] for k in RUN_KEYS})
+    return load_robot(name or section.profile, {k: section[k] for k in (*RUN_KEYS, *SWITCH_KEYS) if k in section})
 
 
 def run_episodes(run_cfg: Config, maps: MapSet, policy, name: str, progress=None, record: int = 0,

@@ -12,7 +12,10 @@ For each of the first K episodes of an evaluation run (`evaluate.py --export DIR
   limits (as kernels/unicycle.py times it); timing "period" (default) starts env step k at
   k * step_period_s for every agent, so the team stays in step as in the simulation; "minimal"
   runs each agent's steps back to back (stays take no time; agents then drift apart in time).
-  Every agent starts facing north (theta = pi/2), as in the robot-level evaluation.
+  With timing "period" and `robot.wait_for_leader` (default), an agent entering the cell a teammate
+  leaves in the same step holds still until the teammate's drive starts (`team_trajectories`,
+  `leader_waits`), so the two bodies do not meet. Every agent starts facing north (theta = pi/2),
+  as in the robot-level evaluation.
 * `TAG_ep<i>_map.yaml` + `.pgm`: the true map of the episode (map i of the set, padded with walls
   to env.map_size, not the agents' known map) as a ROS map_server pair via `maps.save_ros_map`:
   resolution = robot.cell_size_m, origin [0, 0, 0] at the grid's lower-left corner, image row 0 =
@@ -68,7 +71,7 @@ def _profile_velocity(s: float, t: float, peak: float, accel: float) -> float:
 
 
 def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_heading: int | str = "north",
-                    timing: str = "period", steps_out: list | None = None) -> np.ndarray:
+                    timing: str = "period", steps_out: list | None = None, waits=None) -> np.ndarray:
     """Timed trajectory of one agent for CSV export: an (M, 6) float64 array of TRAJECTORY_COLUMNS.
 
     positions: (T, 2) integer (row, col) cells, one per env step. Each step is replayed as in the
@@ -77,7 +80,10 @@ def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_hea
     command held over [t, t + dt). timing='period': every step takes max(its periods, step_period /
     dt rounded) periods (the robot idles until the next tick); 'minimal': steps back to back, stays
     take no time. The last row is the final pose with zero command. `steps_out`, a list, receives
-    per env step (first row, rows of motion, rows in all, target x, target y, target theta).
+    per env step (first row, rows until the plan arrives, rows in all, target x, target y, target
+    theta). `waits`, with timing 'period': per env step, seconds the robot holds still before its
+    motion starts (team_trajectories: a follower waiting for its leader); the wait's periods count
+    among the rows until arrival, and the step's rows in all are max(wait + motion, period) periods.
     """
     if timing not in ("period", "minimal"):
         raise RobotError(f"trajectory timing {timing!r} is not one of period, minimal")
@@ -113,13 +119,17 @@ def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_hea
         elif dr != 0 or dc != 0:
             raise RobotError(f"trajectory step {k}: cells {tuple(pos[k])} -> {tuple(pos[k + 1])} are not one grid step")
         dt_eff = dt if n == 0 or n * dt >= t_r + t_l else (t_r + t_l) / n
-        total = max(n, period_ticks) if timing == "period" else n
+        hold = 0
+        if waits is not None and timing == "period" and n > 0:
+            hold = math.ceil(float(waits[k]) / dt - 1e-9)
+        total = max(hold + n, period_ticks) if timing == "period" else n
         if steps_out is not None:
             tx, ty = cell_centre(int(r1), int(c1), map_size, cell)
-            steps_out.append((tick, n, total, tx, ty, heading * math.pi / 2))
-        for j in range(total):
+            steps_out.append((tick, hold + n, total, tx, ty, heading * math.pi / 2))
+        for i in range(total):
             v = w = 0.0
-            if j < n:
+            j = i - hold
+            if 0 <= j < n:
                 tm = (j + 0.5) * dt_eff
                 if tm < t_r:
                     w = sgn * _profile_velocity(tm, t_r, pk_w, p.angular_acceleration_radps2)
@@ -130,7 +140,7 @@ def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_hea
                 wr = min(max(v + w * half, -p.wheel_speed_max_mps), p.wheel_speed_max_mps)
                 wl = min(max(v - w * half, -p.wheel_speed_max_mps), p.wheel_speed_max_mps)
                 v, w = 0.5 * (wr + wl), (wr - wl) / (2.0 * half)
-            step_dt = dt_eff if j < n else dt
+            step_dt = dt_eff if 0 <= j < n else dt
             rows.append((tick * dt, x, y, math.atan2(math.sin(theta), math.cos(theta)), v, w))
             x += v * math.cos(theta) * step_dt
             y += v * math.sin(theta) * step_dt
@@ -138,6 +148,66 @@ def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_hea
             tick += 1
     rows.append((tick * dt, x, y, math.atan2(math.sin(theta), math.cos(theta)), 0.0, 0.0))
     return np.asarray(rows, dtype=np.float64)
+
+
+def rotation_times(positions, profile: RobotProfile, initial_heading: int | str = "north") -> np.ndarray:
+    """(T - 1,) seconds of each env step's turn in place (0 for stays and straight moves), the headings
+    followed as trajectory_rows follows them."""
+    pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
+    heading = heading_code(initial_heading)
+    out = np.zeros(max(len(pos) - 1, 0))
+    for k in range(len(pos) - 1):
+        dr, dc = (int(v) for v in pos[k + 1] - pos[k])
+        if abs(dr) + abs(dc) == 1:
+            h1 = {(-1, 0): 1, (1, 0): 3, (0, -1): 2, (0, 1): 0}[(dr, dc)]
+            quarter = {0: 0, 1: 1, 2: 2, 3: 1}[(h1 - heading) % 4]
+            out[k] = profile.segment(quarter * math.pi / 2, profile.omega_limit, profile.angular_acceleration_radps2)[0]
+            heading = h1
+    return out
+
+
+def leader_waits(path, profile: RobotProfile, initial_headings) -> np.ndarray:
+    """(T - 1, N) seconds each robot waits at the start of each env step (the wait_for_leader rule).
+
+    The grid moves agents in index order, so in one step agent b may enter the cell agent a < b
+    leaves; their bodies, a cell apart, would meet if b drove while a still turned in place. So b's
+    turn is put off until it ends when a's drive starts: wait_b = max(0, wait_a + turn_a - turn_b),
+    which a chain of followers inherits in index order. Every robot still starts its drive no later
+    than the slowest robot of its chain, so a step that fits the period alone fits it here."""
+    cells = np.asarray(path, dtype=np.int64)               # (T, N, 2)
+    T, N = cells.shape[0], cells.shape[1]
+    turns = np.stack([rotation_times(cells[:, j], profile, initial_headings[j]) for j in range(N)], axis=1)
+    waits = np.zeros((max(T - 1, 0), N))
+    for k in range(T - 1):
+        moved = (cells[k + 1] != cells[k]).any(axis=1)
+        for b in range(N):
+            if not moved[b]:
+                continue
+            for a in range(b):
+                if moved[a] and (cells[k + 1, b] == cells[k, a]).all():
+                    waits[k, b] = max(waits[k, b], waits[k, a] + turns[k, a] - turns[k, b])
+    return waits
+
+
+def team_trajectories(path, map_size: int, profile: RobotProfile, initial_headings=None, timing: str = "period",
+                      steps_out: list | None = None) -> list[np.ndarray]:
+    """The timed plans of a team, one trajectory_rows array per agent: path (T, N, 2) cells per env step;
+    initial_headings one per agent (default INITIAL_HEADING); with timing 'period' and
+    profile.wait_for_leader, a follower waits for its leader (leader_waits). steps_out, a list,
+    receives each agent's steps list (trajectory_rows' steps_out)."""
+    cells = np.asarray(path, dtype=np.int64)
+    N = cells.shape[1]
+    headings = list(initial_headings) if initial_headings is not None else [INITIAL_HEADING] * N
+    waits = (leader_waits(cells, profile, headings) if timing == "period" and profile.wait_for_leader
+             and len(cells) > 1 else None)
+    out = []
+    for j in range(N):
+        steps: list = []
+        out.append(trajectory_rows(cells[:, j], map_size, profile, headings[j], timing=timing, steps_out=steps,
+                                   waits=None if waits is None else waits[:, j]))
+        if steps_out is not None:
+            steps_out.append(steps)
+    return out
 
 
 def trajectory_csv(rows: np.ndarray) -> str:
@@ -189,8 +259,7 @@ def export_episodes(run_cfg, maps, result, count: int, out_dir: Path, profile: R
         stem = f"{tag}_ep{i:04d}"
         yaml_path = save_ros_map(out_dir / f"{stem}_map.yaml", grid, profile.cell_size_m)
         written += [yaml_path, yaml_path.with_suffix(".pgm")]
-        for j in range(path.shape[1]):
-            rows = trajectory_rows(path[:, j], size, profile, INITIAL_HEADING, timing=timing)
+        for j, rows in enumerate(team_trajectories(path, size, profile, timing=timing)):
             csv = out_dir / f"{stem}_agent{j}.csv"
             atomic_write_text(csv, trajectory_csv(rows))
             written.append(csv)
@@ -210,5 +279,5 @@ def export_episodes(run_cfg, maps, result, count: int, out_dir: Path, profile: R
     return written
 
 
-__all__ = ["export_episodes", "episode_map", "trajectory_rows", "trajectory_csv", "cell_centre", "check_timing",
+__all__ = ["export_episodes", "episode_map", "trajectory_rows", "team_trajectories", "leader_waits", "rotation_times", "trajectory_csv", "cell_centre", "check_timing",
            "TRAJECTORY_COLUMNS", "TIMINGS", "FRAME"]

@@ -31,9 +31,10 @@ without them works everywhere else, and the physics check names the missing ones
     wheel_torque_max_nm            stall torque of a wheel motor (N m)
 
 The run settings come from the config's `robot:` section (defaults in configs/default.yaml):
-`cell_size_m`, `step_period_s`, `control_dt_s`; `load_robot(name, overrides)` takes any of the keys
-above as overrides. A missing or non-positive limit, an unknown key or a non-number is a
-`RobotError` (a `ConfigError`) naming the file, the key and the value.
+`cell_size_m`, `step_period_s`, `control_dt_s` and the switch `wait_for_leader`
+(export.team_trajectories); `load_robot(name, overrides)` takes any of the keys above as overrides.
+A missing or non-positive limit, an unknown key, a non-number or a switch that is not true or false
+is a `RobotError` (a `ConfigError`) naming the file, the key and the value.
 
 Effective limits. The wheel-speed limit |v| + |omega| * L/2 <= v_wheel_max holds with the v and
 omega limits. The robots move either straight or in place, so the planning limits are
@@ -114,6 +115,9 @@ RUN_KEYS = {
     "step_period_s": "seconds per env step",
     "control_dt_s": "control period of the replay (s)",
 }
+SWITCH_KEYS = {
+    "wait_for_leader": "a robot entering the cell a teammate leaves in the same step drives once the teammate does",
+}
 TEXT_KEYS = ("name", "description")
 
 
@@ -136,6 +140,7 @@ class RobotProfile:
     control_dt_s: float
     source: str = ""
     physics: tuple = ()     # (key, value) pairs of the PHYSICS_KEYS the profile gives
+    wait_for_leader: bool = True   # SWITCH_KEYS; the team's timed plans (export.team_trajectories)
 
     def physics_value(self, key: str) -> float:
         """A PHYSICS_KEYS value; a RobotError naming the profile file where it is absent."""
@@ -247,7 +252,7 @@ def _number(where: str, key: str, value: Any, positive: bool = True) -> float:
 def _run_defaults() -> dict:
     data = yaml.safe_load(DEFAULT_CONFIG.read_text()) or {}
     section = data.get("robot") or {}
-    return {k: section[k] for k in RUN_KEYS if k in section}
+    return {k: section[k] for k in (*RUN_KEYS, *SWITCH_KEYS) if k in section}
 
 
 def _check_keys(where: str, data: Mapping, allowed: set) -> None:
@@ -255,7 +260,7 @@ def _check_keys(where: str, data: Mapping, allowed: set) -> None:
         if key not in allowed:
             near = difflib.get_close_matches(str(key), sorted(allowed), n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""
-            extra = " (it belongs in the config's robot: section)" if key in RUN_KEYS else ""
+            extra = " (it belongs in the config's robot: section)" if key in RUN_KEYS or key in SWITCH_KEYS else ""
             raise RobotError(f"{where}: unknown key {key!r}{extra}{hint}")
 
 
@@ -280,10 +285,17 @@ def load_robot(name_or_path: str | os.PathLike = "turtlebot3_burger",
     physics = tuple((k, _number(where, k, data[k], positive=k not in SIGNED_KEYS)) for k in PHYSICS_KEYS if k in data)
     run = _run_defaults()
     overrides = dict(overrides or {})
-    _check_keys(f"robot overrides for {path.stem}", overrides, set(PROFILE_KEYS) | set(OPTIONAL_KEYS) | set(RUN_KEYS))
+    _check_keys(f"robot overrides for {path.stem}", overrides,
+                set(PROFILE_KEYS) | set(OPTIONAL_KEYS) | set(RUN_KEYS) | set(SWITCH_KEYS))
     for key, value in overrides.items():
+        if key in SWITCH_KEYS:
+            run[key] = value
+            continue
         checked = _number(f"robot override for {path.stem}", key, value)
         (run if key in RUN_KEYS else values)[key] = checked
+    for key in SWITCH_KEYS:
+        if not isinstance(run.get(key, True), bool):
+            raise RobotError(f"robot setting {key!r} ({SWITCH_KEYS[key]}) has value {run[key]!r}; expected true or false")
     for key in RUN_KEYS:
         if key not in run:
             raise RobotError(f"robot setting {key!r} ({RUN_KEYS[key]}) is missing from {DEFAULT_CONFIG} "
@@ -303,7 +315,7 @@ def load_robot(name_or_path: str | os.PathLike = "turtlebot3_burger",
 def robot_from_config(cfg: Mapping) -> RobotProfile:
     """The profile named by `cfg.robot.profile` with the config's cell size, step period and control period."""
     section = cfg["robot"]
-    return load_robot(section["profile"], {k: section[k] for k in RUN_KEYS})
+    return load_robot(section["profile"], {k: section[k] for k in (*RUN_KEYS, *SWITCH_KEYS) if k in section})
 
 
 def heading_code(heading: int | str) -> int:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import grid
 
-from hmasar_ti.export import cell_centre, trajectory_rows
+from hmasar_ti.export import cell_centre, leader_waits, team_trajectories, trajectory_rows
 from hmasar_ti.physics import PhysicsError, require
 from hmasar_ti.robot import PHYSICS_KEYS, RobotError, load_robot
 
@@ -98,6 +98,53 @@ def test_two_robots_driving_into_each_other_register_a_robot_contact(burger):
     plans = [Plan(np.repeat(base[:1], 400, 0), []), Plan(np.repeat(other[:1], 400, 0), [])]
     out = simulate(ROOM, burger, plans, drive=lambda tick, agent, pose: (0.1, 0.1))
     assert all(a.robot_contacts >= 1 and a.robot_contact_s > 0 for a in out["agents"])
+
+
+# a follow move: agent 0 turns about to go west while agent 1, east of it, drives straight into its cell
+FOLLOW = [[(5, 5), (5, 6)], [(5, 4), (5, 5)], [(5, 3), (5, 4)]]   # cells per env step, agents 0 and 1
+FOLLOW_HEADINGS = ["east", "west"]
+
+
+@pytest.mark.parametrize("wait", [True, False])
+def test_a_follower_that_waits_for_its_leader_does_not_touch_it(wait):
+    """The grid lets agent 1 enter the cell agent 0 leaves in the same step. Driving at once, its body
+    meets agent 0 turning in place (180 degrees); with robot.wait_for_leader it starts as agent 0's
+    drive starts and follows a cell behind."""
+    robot = load_robot("turtlebot3_burger", {"cell_size_m": 0.30, "step_period_s": 4.0, "wait_for_leader": wait})
+    steps: list = []
+    plans = team_trajectories(FOLLOW, 10, robot, FOLLOW_HEADINGS, "period", steps)
+    out = simulate(ROOM, robot, [Plan(r, s) for r, s in zip(plans, steps)])
+    follower = out["agents"][1]
+    if wait:
+        assert all(a.robot_contacts == 0 and a.wall_contacts == 0 for a in out["agents"])
+        assert follower.steps_completed == follower.steps == 2 and follower.max_pos_err_m < POS_TOL_M
+    else:
+        assert follower.robot_contacts >= 1
+
+
+def test_leader_waits_follow_the_chain_in_index_order(burger):
+    turn = {q: burger.segment(q * math.pi / 2, burger.omega_limit, burger.angular_acceleration_radps2)[0]
+            for q in (1, 2)}
+    # agent 0 turns 180 degrees west; 1 follows straight into its cell; 2, south of 1, turns 90 degrees
+    # into 1's cell; 3 stays
+    path = [[(5, 5), (5, 6), (6, 6), (2, 2)], [(5, 4), (5, 5), (5, 6), (2, 2)]]
+    waits = leader_waits(path, burger, ["east", "west", "east", "north"])
+    assert waits.shape == (1, 4)
+    assert waits[0, 0] == 0 and waits[0, 3] == 0
+    assert waits[0, 1] == pytest.approx(turn[2])
+    assert waits[0, 2] == pytest.approx(turn[2] - turn[1])   # 2 starts turning so as to drive when 1 does
+    # a follower turning longer than its leader does not wait
+    assert leader_waits([[(5, 5), (5, 6)], [(5, 6), (5, 7)]], burger, ["east", "north"])[0, 1] == 0
+    # the periods of a step: the wait then the motion, within the step period
+    robot = load_robot("turtlebot3_burger", {"cell_size_m": 0.30, "step_period_s": 4.0})
+    steps: list = []
+    rows = team_trajectories(FOLLOW, 10, robot, FOLLOW_HEADINGS, "period", steps)
+    hold = math.ceil(leader_waits(FOLLOW, robot, FOLLOW_HEADINGS)[0, 1] / robot.control_dt_s - 1e-9)
+    assert hold > 0 and (rows[1][:hold, 4:] == 0).all() and rows[1][hold, 4] > 0
+    assert [s[2] for s in steps[1]] == [400, 400]          # each step still one period
+    unwaited = load_robot("turtlebot3_burger", {"cell_size_m": 0.30, "step_period_s": 4.0, "wait_for_leader": False})
+    plain = team_trajectories(FOLLOW, 10, unwaited, FOLLOW_HEADINGS, "period")
+    assert plain[1][0, 4] > 0 and np.array_equal(plain[0], rows[0])   # the leader's plan is the same
 
 
 def test_wall_rectangles_cover_exactly_the_walls_next_to_free_cells():

@@ -112,6 +112,10 @@ def test_other_profile_errors(tmp_path):
         load_robot("turtlebot3_burger", {"control_dt_s": 0.0001})
     with pytest.raises(RobotError, match="initial heading 'up'"):
         R.heading_code("up")
+    with pytest.raises(RobotError, match=r"'wait_for_leader' .* has value 'yes'; expected true or false"):
+        load_robot("turtlebot3_burger", {"wait_for_leader": "yes"})
+    with pytest.raises(RobotError, match=r"unknown key 'wait_for_leader' \(it belongs in the config's robot: section\)"):
+        load_robot(write_profile(tmp_path, profile_text() + "wait_for_leader: true\n"))
     assert issubclass(RobotError, ConfigError)
 
 

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..export import INITIAL_HEADING, cell_centre, episode_map, trajectory_rows
+from ..export import cell_centre, episode_map, team_trajectories
 from ..robot import RobotProfile
 from . import PhysicsError, require
 
@@ -184,9 +184,10 @@ def episode_messages(msgs: Messages, grid: np.ndarray, cells: np.ndarray, target
                msgs.transform(t0, f"{n}/base_footprint", f"{n}/base_link", z=BASE_LINK_Z_M) for n in names]))]
     clock_rows = None
     step_starts = None
+    team_steps: list = []
+    team_rows = team_trajectories(cells, size, profile, timing=timing, steps_out=team_steps)
     for j, n in enumerate(names):
-        steps: list = []
-        rows = trajectory_rows(cells[:, j], size, profile, INITIAL_HEADING, timing=timing, steps_out=steps)
+        rows, steps = team_rows[j], team_steps[j]
         if step_starts is None:
             step_starts = [s[0] * profile.control_dt_s for s in steps] + [rows[-1, 0]]
         poses = [msgs.make("geometry_msgs/PoseStamped", header=msgs.header(t0, "map"), pose=msgs.pose(*rows[0, 1:4]))]

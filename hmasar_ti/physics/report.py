@@ -3,7 +3,7 @@ table, JSON and picture.
 
 `physics_run(run_cfg, maps, result, count, profile, out_dir)` replays episodes 0..count-1 of
 `result` (its recorded cells, `result.positions`) with the plans that the export writes
-(`export.trajectory_rows`, every agent starting north) and writes into out_dir, with TAG the
+(`export.team_trajectories`, every agent starting north) and writes into out_dir, with TAG the
 export's tag (<policy>_<scenario>_<N>a):
 
 * `TAG_physics.json`: the settings (engine, ramp, timestep, tolerances, profile, cell size, step
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write, atomic_write_text
-from ..export import INITIAL_HEADING, episode_map, recorded_cells, trajectory_rows
+from ..export import episode_map, recorded_cells, team_trajectories
 from ..robot import RobotProfile
 from .replay import REACH_TOL_M, REACH_TOL_RAD, Plan, simulate
 from .tracker import Gains, check_ramp
@@ -45,12 +45,9 @@ def check_engine(engine: str) -> str:
 
 def episode_plans(cells: np.ndarray, map_size: int, profile: RobotProfile, timing: str) -> list[Plan]:
     """The export's plan of each agent from an episode's cells ((steps + 1, N, 2))."""
-    plans = []
-    for j in range(cells.shape[1]):
-        steps: list = []
-        rows = trajectory_rows(cells[:, j], map_size, profile, INITIAL_HEADING, timing=timing, steps_out=steps)
-        plans.append(Plan(rows, steps))
-    return plans
+    steps: list = []
+    rows = team_trajectories(cells, map_size, profile, timing=timing, steps_out=steps)
+    return [Plan(r, s) for r, s in zip(rows, steps)]
 
 
 def summarize(episodes: list[dict]) -> dict:

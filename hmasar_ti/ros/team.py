@@ -13,8 +13,9 @@ base pose (x, y, theta) in the map frame, and returns each robot's command (v, o
   on and the team plans from there;
 * after env.max_steps decisions, or once all K targets were reported found, every robot holds its cell.
 
-Each robot's plan for a period is `export.trajectory_rows` of its move (a turn in place to the
-move's heading, then one cell at the profile's limits), starting from its cell's centre with its
+Each robot's plan for a period is its row of `export.team_trajectories` (a turn in place to the
+move's heading, then one cell at the profile's limits; a robot entering the cell a teammate leaves
+waits for the teammate's drive, robot.wait_for_leader), starting from its cell's centre with its
 heading rounded to a quarter turn; `physics.tracker.PoseTracker` (Kanayama) turns the plan's row at
 the current time and the measured pose into rim speeds, sent as (v, omega).
 
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
-from ..export import trajectory_rows
+from ..export import team_trajectories
 from ..physics.tracker import PoseTracker
 from ..robot import RobotProfile
 from . import RosError
@@ -135,9 +136,9 @@ class TeamController:
         self.period_start = t
         self.plans = []
         ox, oy = self.frame.origin_x, self.frame.origin_y
-        for i, (x, y, yaw) in enumerate(poses):
-            rows = trajectory_rows(np.stack([cells[i], goals[i]]), self.frame.height, self.profile,
-                                   heading_code_of(yaw), timing="period")
+        team = team_trajectories(np.stack([cells, goals]), self.frame.height, self.profile,
+                                 [heading_code_of(yaw) for _, _, yaw in poses], timing="period")
+        for rows in team:
             rows[:, 0] += t
             rows[:, 1] += ox
             rows[:, 2] += oy
