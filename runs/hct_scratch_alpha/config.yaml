@@ -82,6 +82,11 @@ algo:
   warm_start:
     init_from: ''
     team_size: same
+  goal:
+    critic_warmup_iterations: 10
+    prior_kl_coef: 0.05
+    prior_kl_iterations: 500
+    imitation_iterations: 0
 network:
   conv_channels:
   - 8
@@ -91,6 +96,13 @@ network:
   token_hidden: 64
   head_hidden: 64
   mixer_blocks: 1
+goal:
+  candidates: 8
+  separation: 4
+  temperature: 0.25
+  hidden: 64
+  heads: 4
+  prior_logits: true
 curriculum:
   enabled: true
   e_min: 10
