@@ -29,7 +29,6 @@ from hmasar_ti import load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.maps import resolve_eval_maps  # noqa: E402
 from hmasar_ti.policies import make_policy  # noqa: E402
-
 from sim_throughput import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 

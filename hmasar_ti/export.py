@@ -70,6 +70,10 @@ def _profile_velocity(s: float, t: float, peak: float, accel: float) -> float:
     return min(accel * (t - s), peak)
 
 
+MOVE_HEADING = {(-1, 0): 1, (1, 0): 3, (0, -1): 2, (0, 1): 0}   # (d_row, d_col) -> quarter-turn heading code
+TURN_QUARTERS = {0: 0, 1: 1, 2: 2, 3: 1}                          # (new - old) % 4 -> quarter turns taken
+
+
 def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_heading: int | str = "north",
                     timing: str = "period", steps_out: list | None = None, waits=None) -> np.ndarray:
     """Timed trajectory of one agent for CSV export: an (M, 6) float64 array of TRAJECTORY_COLUMNS.
@@ -105,9 +109,9 @@ def trajectory_rows(positions, map_size: int, profile: RobotProfile, initial_hea
         sgn = 1.0
         n = 0
         if abs(dr) + abs(dc) == 1:
-            h1 = {(-1, 0): 1, (1, 0): 3, (0, -1): 2, (0, 1): 0}[(dr, dc)]
+            h1 = MOVE_HEADING[(dr, dc)]
             dq = (h1 - heading) % 4
-            quarter = {0: 0, 1: 1, 2: 2, 3: 1}[dq]
+            quarter = TURN_QUARTERS[dq]
             sgn = -1.0 if dq == 3 else 1.0
             t_r, pk_w = p.segment(quarter * math.pi / 2, p.omega_limit, p.angular_acceleration_radps2)
             t_l, pk_v = p.segment(cell, p.v_limit, p.linear_acceleration_mps2)
@@ -159,8 +163,8 @@ def rotation_times(positions, profile: RobotProfile, initial_heading: int | str 
     for k in range(len(pos) - 1):
         dr, dc = (int(v) for v in pos[k + 1] - pos[k])
         if abs(dr) + abs(dc) == 1:
-            h1 = {(-1, 0): 1, (1, 0): 3, (0, -1): 2, (0, 1): 0}[(dr, dc)]
-            quarter = {0: 0, 1: 1, 2: 2, 3: 1}[(h1 - heading) % 4]
+            h1 = MOVE_HEADING[(dr, dc)]
+            quarter = TURN_QUARTERS[(h1 - heading) % 4]
             out[k] = profile.segment(quarter * math.pi / 2, profile.omega_limit, profile.angular_acceleration_radps2)[0]
             heading = h1
     return out

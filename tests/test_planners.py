@@ -300,11 +300,12 @@ def test_hybrid_needs_a_long_enough_history():
 def per_environment_rounds(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2, agent_pos: I32_3,
                            state: I32_3, active: U8_1, params: assignment.PARAMS, avoid_agents: ti.i32,
                            goal_of: ti.template()):
-    """The reference: every environment's N rounds in one thread (coordination.greedy_assignment)."""
+    """The reference: every environment's N rounds in one thread (coordination.assign_rounds; the search
+    start has left every agent unassigned)."""
     for e in range(state.shape[0]):
         if active[e]:
-            coordination.greedy_assignment(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params,
-                                           goal_of)
+            coordination.assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params,
+                                       goal_of, coordination.keep_goal, 0)
 
 
 def start_search(name, policy, env, state, active):
@@ -320,7 +321,7 @@ def start_search(name, policy, env, state, active):
 @pytest.mark.parametrize("name,agents", [("coordinated", 2), ("coordinated", 5), ("belief", 3), ("belief", 5)])
 def test_the_rounds_as_launches_equal_one_thread_per_environment(cpu, name, agents):
     """kernels/assignment.py's launches (one thread per agent) choose the goals and moves that
-    coordination.greedy_assignment's serial rounds choose, searches through teammates included, in
+    coordination.assign_rounds' serial rounds choose, searches through teammates included, in
     cramped maps where agents box each other in. belief's rank cost is on, so that a search through
     teammates changes the later agents' scores (their rank terms read its distances)."""
     cfg = make_cfg("env.map_size=16", f"env.num_agents={agents}", "env.scenario=beta", "env.beta_spawn=0.2",

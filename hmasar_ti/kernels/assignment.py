@@ -23,7 +23,7 @@ teammates in the last `round_through` (-1 none); score: (E, N, 3) int64 scratch.
 import taichi as ti
 
 from .common import I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
-from .coordination import ASSIGNED, GOAL, REACHED, THROUGH, search_through_teammates
+from .coordination import ASSIGNED, GOAL, REACHED, THROUGH, better_goal, search_through_teammates
 
 I64_3D = ti.types.ndarray(dtype=ti.i64, ndim=3)
 PARAMS = ti.types.vector(5, ti.i32)   # goal_of's parameters (its planner names them), unused ones 0
@@ -78,14 +78,6 @@ def round_through(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2,
         if active[e] and a == pending[e]:
             search_through_teammates(known, dist, queue, agent_pos, state, e, a)
             score_agent(known, dist, queue, integral, state, score, e, a, params, goal_of)
-
-
-@ti.func
-def better_goal(goal: ti.i64, num: ti.i64, den: ti.i64, pick: ti.i32, pick_goal: ti.i64, pick_num: ti.i64,
-                pick_den: ti.i64) -> ti.i32:
-    """round_winner's order: any agent beats none; a goal beats no goal; a larger utility (exact cross
-    product) beats a smaller one; ties keep the earlier agent."""
-    return pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den))
 
 
 @ti.kernel

@@ -32,9 +32,9 @@ O(N^3 * reached cells) look-ups per environment.
 
 The planner's launches: `coordinated_search_start` (steps 1-2), the rounds of step 3 as
 kernels/assignment.py runs them (one thread per agent, `coordinated_goal` scoring), `goal_steps`.
-`greedy_assignment` / `assign_rounds` are the same rounds in one thread per environment, which the
-planners that re-score a winner's goal by a rollout (kernels/lookahead.py) or pre-assign agents
-(kernels/oracle.py) use.
+`assign_rounds` / `round_winner` are the same rounds in one thread per environment, which the
+lookahead (it re-scores a winner's goal by a rollout, kernels/lookahead.py) and the goal-level
+policy's rounds (kernels/goal_candidates.py) use.
 """
 import taichi as ti
 
@@ -179,25 +179,10 @@ def search_through_teammates(known: ti.template(), dist: ti.template(), queue: t
 
 
 @ti.func
-def greedy_assignment(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
-                      agent_pos: ti.template(), state: ti.template(), e: ti.i32, avoid_agents: ti.i32,
-                      params: ti.template(), goal_of: ti.template()):
-    """Burgard's greedy assignment for environment e: each of N rounds, of the agents without a goal,
-    the one whose best goal has the largest utility takes it. goal_of(known, dist, queue, integral,
-    state, e, a, reached, previous, params) -> (cell, utility numerator, denominator > 0), the
-    planner's utility of the agent's best goal given the goals assigned so far; utilities compare as
-    fractions (cross products in 64 bits). An agent with no goal that teammates box in plans again
-    through them."""
-    for a in range(agent_pos.shape[1]):
-        state[e, a, ASSIGNED] = 0
-    assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params, goal_of, keep_goal, 0)
-
-
-@ti.func
 def keep_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
               state: ti.template(), e: ti.i32, a: ti.i32, goal: ti.i32, params: ti.template(),
               extra: ti.template()) -> ti.i32:
-    """The round winner takes the goal goal_of found (greedy_assignment's choice)."""
+    """The round winner takes the goal goal_of found (Burgard's choice)."""
     return goal
 
 
@@ -205,10 +190,14 @@ def keep_goal(known: ti.template(), dist: ti.template(), queue: ti.template(), i
 def assign_rounds(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
                   agent_pos: ti.template(), state: ti.template(), e: ti.i32, avoid_agents: ti.i32,
                   params: ti.template(), goal_of: ti.template(), choose: ti.template(), extra: ti.template()):
-    """The rounds of greedy_assignment for the agents whose ASSIGNED is 0 (the caller sets it; the
-    agents already assigned keep their GOAL, which counts as a teammate's goal). The round's winner
-    takes choose(known, dist, queue, integral, state, e, winner, goal, params, extra), the goal
-    goal_of found or another (keep_goal: that one; kernels/lookahead.py re-scores the top k)."""
+    """Burgard's greedy assignment for environment e in one thread: each of N rounds, of the agents whose
+    ASSIGNED is 0 (the caller sets it; the agents already assigned keep their GOAL, which counts as a
+    teammate's goal), the one whose best goal is best (round_winner) takes choose(known, dist, queue,
+    integral, state, e, winner, goal, params, extra): the goal goal_of found or another (keep_goal:
+    that one; kernels/lookahead.py re-scores the top k). goal_of(known, dist, queue, integral, state,
+    e, a, reached, previous, params) -> (cell, utility numerator, denominator > 0) is the planner's
+    utility of the agent's best goal given the goals assigned so far; utilities compare as fractions
+    (cross products in 64 bits). An agent with no goal that teammates box in plans again through them."""
     for _ in range(agent_pos.shape[1]):
         win = round_winner(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params, goal_of)
         pick = ti.cast(win[0], ti.i32)
@@ -221,6 +210,14 @@ def assign_rounds(known: ti.template(), dist: ti.template(), queue: ti.template(
 
 
 I64_4 = ti.types.vector(4, ti.i64)
+
+
+@ti.func
+def better_goal(goal: ti.i64, num: ti.i64, den: ti.i64, pick: ti.i32, pick_goal: ti.i64, pick_num: ti.i64,
+                pick_den: ti.i64) -> ti.i32:
+    """round_winner's order: any agent beats none; a goal beats no goal; a larger utility (exact cross
+    product) beats a smaller one; ties keep the earlier agent."""
+    return pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den))
 
 
 @ti.func
@@ -246,7 +243,7 @@ def round_winner(known: ti.template(), dist: ti.template(), queue: ti.template()
             goal = ti.cast(res[0], ti.i32)
             num = res[1]
             den = res[2]
-            if pick < 0 or (goal >= 0 and (pick_goal < 0 or num * pick_den > pick_num * den)):
+            if better_goal(ti.cast(goal, ti.i64), num, den, pick, ti.cast(pick_goal, ti.i64), pick_num, pick_den):
                 pick = a
                 pick_goal = goal
                 pick_num = num

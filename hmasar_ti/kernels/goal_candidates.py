@@ -12,8 +12,8 @@ each round's choice of goal to a network:
    that the slots are distinct places rather than the neighbours of one peak. Every candidate gets
    FEATURES numbers (below). `goal_commit` gives the agent the candidate the network chose; the
    next round's gains discount it as an assigned teammate's goal;
-3. `coordination.goal_steps`: every agent takes the first action of a shortest path to its goal (random without
-   one), as `belief`.
+3. `coordination.goal_steps`: every agent takes the first action of a shortest path to its goal
+   (random without one), as `belief`.
 
 Choosing slot 0 in every round is `belief` exactly: the same winners, the same goals, the same moves.
 The features need nothing an agent does not observe (the known map, the team's belief, the step, the

@@ -63,8 +63,8 @@ class GoalRounds:
         `choose`."""
         self.tracker.update(env, active)
         belief_search.belief_search_start(env.known, self.tracker.belief, env.episode, env.agent_pos, active,
-                                          env.bfs_dist, env.bfs_queue, self.integral, self.state, self.unknown_milli, self.explore_mass,
-                             self.avoid_agents)
+                                          env.bfs_dist, env.bfs_queue, self.integral, self.state, self.unknown_milli,
+                                          self.explore_mass, self.avoid_agents)
         for r in range(env.num_agents):
             gc.goal_round(env.known, env.last_seen, env.step_count, env.found, env.agent_pos, active, env.bfs_dist,
                           env.bfs_queue, self.integral, self.state, self.util_num, self.util_den, self.round_agent,

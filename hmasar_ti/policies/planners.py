@@ -66,7 +66,7 @@ class RescuePolicy(Policy):
         return self.actions
 
 
-class GoalRounds:
+class AssignmentRounds:
     """Burgard's greedy assignment of a goal-assigning planner as launches (kernels/assignment.py): N rounds,
     each the unassigned agents' best goals in parallel (goal_of), the searches through teammates in index
     order (with avoid_agents), and the round winner's goal."""
@@ -104,7 +104,7 @@ class CoordinatedPolicy(Policy):
         self.integral = torch.zeros((E, 2 * (S + 1) * (S + 1)), dtype=torch.int32, device=env.device)
         p = self.cfg.planner
         self._start = (env.cfg.env.stale_steps, round(p.stale_weight * coordination.UNIT), int(p.avoid_agents))
-        self.rounds = GoalRounds(env, coordination.coordinated_goal,
+        self.rounds = AssignmentRounds(env, coordination.coordinated_goal,
                                  (int(p.gain_radius), round(p.distance_cost * coordination.UNIT),
                                   round(p.hysteresis * coordination.UNIT), round(p.rank_cost * coordination.UNIT),
                                   round(p.stale_distance_cost * coordination.UNIT)), p.avoid_agents)
@@ -164,7 +164,7 @@ class BeliefPolicy(Policy):
                         round(p.belief_rank_cost * 1000), int(p.avoid_agents))
         radius, offset, unknown_milli, explore_mass, hysteresis_milli, rank_milli, avoid = self._params
         self._start = (unknown_milli, explore_mass, avoid)
-        self.rounds = GoalRounds(env, belief_search.best_goal, (radius, offset, hysteresis_milli, rank_milli), avoid)
+        self.rounds = AssignmentRounds(env, belief_search.best_goal, (radius, offset, hysteresis_milli, rank_milli), avoid)
 
     @property
     def belief(self) -> torch.Tensor:
