@@ -224,14 +224,12 @@ def step_envs(maps: U8_3, map_start: I32_2, free_count: I32_1, radius_choices: I
             if ti.static(alpha and per_env):
                 if restart_finished:
                     place_alpha_targets_env(maps, episode, agent_pos, target_pos, queue, e, seed, exclusion_radius)
-        if ti.static(per_env and flat_maps):
+        if ti.static(per_env):
             # known_flat and last_seen_flat are flat views of known and last_seen (the CPU reads them in
             # place): constant strides make the observation's reads cheaper than (E, H, W) indexing
-            write_env_observation(obs, known_flat, last_seen_flat, value_table, step, agent_pos, history, e,
-                                  stale_steps, inv_stale, num_agents, height, width, ring)
-        elif ti.static(per_env):
-            write_env_observation(obs, known, last_seen, value_table, step, agent_pos, history, e, stale_steps,
-                                  inv_stale, num_agents, height, width, ring)
+            write_env_observation(obs, ti.static(known_flat if flat_maps else known),
+                                  ti.static(last_seen_flat if flat_maps else last_seen), value_table, step, agent_pos,
+                                  history, e, stale_steps, inv_stale, num_agents, height, width, ring)
     if ti.static(alpha and not per_env):
         # the restarted environments' targets; the observation does not show them, so it may come before
         place_alpha_targets(maps, episode, agent_pos, target_pos, queue, flags, restart_finished, seed,
