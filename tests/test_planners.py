@@ -11,7 +11,7 @@ from reference import py_bfs, py_is_frontier
 from hmasar_ti.env import SearchEnv
 from hmasar_ti.policies import (POLICIES, FrontierPolicy, Hybrid, Policy, PolicyError, RescuePolicy, make_policy)
 from hmasar_ti.kernels import assignment, belief_search, coordination, paths, rescue, sampling
-from hmasar_ti.kernels.common import I32_2, I32_3, I8_3, U8_1
+from hmasar_ti.kernels.common import F32_3, I32_2, I32_3, I8_3, U8_1
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -299,13 +299,14 @@ def test_hybrid_needs_a_long_enough_history():
 @ti.kernel
 def per_environment_rounds(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2, agent_pos: I32_3,
                            state: I32_3, active: U8_1, params: assignment.PARAMS, avoid_agents: ti.i32,
-                           goal_of: ti.template()):
+                           choice_map: F32_3, choice_params: assignment.CHOICE_PARAMS, goal_of: ti.template(),
+                           choose: ti.template()):
     """The reference: every environment's N rounds in one thread (coordination.assign_rounds; the search
     start has left every agent unassigned)."""
     for e in range(state.shape[0]):
         if active[e]:
             coordination.assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents, params,
-                                       goal_of, coordination.keep_goal, 0)
+                                       goal_of, choose, (choice_map, choice_params))
 
 
 def start_search(name, policy, env, state, active):
@@ -318,14 +319,17 @@ def start_search(name, policy, env, state, active):
                                           env.bfs_queue, policy.integral, state, *policy._start)
 
 
-@pytest.mark.parametrize("name,agents", [("coordinated", 2), ("coordinated", 5), ("belief", 3), ("belief", 5)])
+@pytest.mark.parametrize("name,agents", [("coordinated", 2), ("coordinated", 5), ("belief", 3), ("belief", 5),
+                                         ("belief_lookahead", 3)])
 def test_the_rounds_as_launches_equal_one_thread_per_environment(cpu, name, agents):
     """kernels/assignment.py's launches (one thread per agent) choose the goals and moves that
     coordination.assign_rounds' serial rounds choose, searches through teammates included, in
     cramped maps where agents box each other in. belief's rank cost is on, so that a search through
-    teammates changes the later agents' scores (their rank terms read its distances)."""
+    teammates changes the later agents' scores (their rank terms read its distances); the lookahead
+    re-scores its top 4 goals by an 8-step rollout."""
     cfg = make_cfg("env.map_size=16", f"env.num_agents={agents}", "env.scenario=beta", "env.beta_spawn=0.2",
-                   "env.max_steps=40", "env.view_radius=2", "planner.stale_weight=0.5", "planner.belief_rank_cost=0.5")
+                   "env.max_steps=40", "env.view_radius=2", "planner.stale_weight=0.5", "planner.belief_rank_cost=0.5",
+                   "planner.lookahead_k=4", "planner.lookahead_steps=8")
     env = SearchEnv(cfg, random_maps(16, 16, seed=agents, wall_share=0.4), 64, seed=3)
     env.reset()
     policy = make_policy(name, cfg)
@@ -338,8 +342,10 @@ def test_the_rounds_as_launches_equal_one_thread_per_environment(cpu, name, agen
         through += int((policy.state[..., coordination.THROUGH] == 1).sum())
         ref = before.clone()
         start_search(name, policy, env, ref, active)
+        choice_map = policy.rounds.no_map if name == "coordinated" else policy.belief
         per_environment_rounds(env.known, env.bfs_dist, env.bfs_queue, policy.integral, env.agent_pos, ref, active,
-                               policy.rounds.params, int(cfg.planner.avoid_agents), policy.rounds.goal_of)
+                               policy.rounds.params, int(cfg.planner.avoid_agents), choice_map,
+                               policy.rounds.choice_params, policy.rounds.goal_of, policy.rounds.choose)
         ref_actions = torch.zeros_like(actions)
         coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist, ref,
                                 ref_actions, env.seed)

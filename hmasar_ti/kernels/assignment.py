@@ -16,17 +16,20 @@ kinds of launch over the tensors the planner hands in:
 3. `round_take`: the agents after the last re-search score again, then per environment the
    unassigned agent whose best goal is best (ties to the lower index) takes choose(...) of it.
 
-goal_of and choose are the ti.func arguments `assign_rounds` takes; the results equal it bit for bit
-on every backend (tests/test_planners.py). pending: (E,) the agent whose BFS went through its
-teammates in the last `round_through` (-1 none); score: (E, N, 3) int64 scratch.
+goal_of and choose are the ti.func arguments `assign_rounds` takes; choose's `extra` is
+(choice_map, choice_params), the planner's map and parameters for it (kernels/lookahead.py: the
+belief and (k, steps, unknown_milli); coordination.keep_goal reads neither). The results equal
+`assign_rounds` bit for bit on every backend (tests/test_planners.py). pending: (E,) the agent whose
+BFS went through its teammates in the last `round_through` (-1 none); score: (E, N, 3) int64 scratch.
 """
 import taichi as ti
 
-from .common import I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
+from .common import F32_3, I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
 from .coordination import ASSIGNED, GOAL, REACHED, THROUGH, better_goal, search_through_teammates
 
 I64_3D = ti.types.ndarray(dtype=ti.i64, ndim=3)
 PARAMS = ti.types.vector(5, ti.i32)   # goal_of's parameters (its planner names them), unused ones 0
+CHOICE_PARAMS = ti.types.vector(3, ti.i32)   # choose's parameters, unused ones 0
 
 
 @ti.func
@@ -83,7 +86,7 @@ def round_through(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2,
 @ti.kernel
 def round_take(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2,
                state: I32_3, score: I64_3D, pending: I32_1, active: U8_1, params: PARAMS,
-               goal_of: ti.template(), choose: ti.template(), extra: ti.template()):
+               choice_map: F32_3, choice_params: CHOICE_PARAMS, goal_of: ti.template(), choose: ti.template()):
     """Launch 3 of a round: the last re-search's followers score again, then the winner takes its goal
     (choose may replace it, as in coordination.assign_rounds); pending is cleared for the next round."""
     for e, a in ti.ndrange(score.shape[0], score.shape[1]):
@@ -105,7 +108,7 @@ def round_take(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2,
             if pick >= 0:
                 goal = ti.cast(pick_goal, ti.i32)
                 if goal >= 0:
-                    goal = choose(known, dist, queue, integral, state, e, pick, goal, params, extra)
+                    goal = choose(known, dist, queue, integral, state, e, pick, goal, params, (choice_map, choice_params))
                 state[e, pick, GOAL] = goal
                 state[e, pick, ASSIGNED] = 1
             pending[e] = -1

@@ -1,11 +1,13 @@
 """The `belief_lookahead` planner: the `belief` planner (kernels/belief_search.py) whose agents re-score
 their top k goals by a short rollout.
 
-Per environment, every step, as `belief`: the BFS of every agent, the value tables, Burgard's greedy
-assignment in N rounds, each round won by the agent whose goal of largest utility is best. The
-winner then takes, instead of that goal, the best of its `k` goals of largest utility (the same
-utility, given the goals assigned so far; ties to the earlier cell in BFS order, so the first is
-`belief`'s goal) after a rollout of `steps` steps adds to each what the agent would find on the way:
+Every step, as `belief` (kernels/belief_search.belief_search_start, the rounds of
+kernels/assignment.py): the BFS of every agent, the value tables, Burgard's greedy assignment in N
+rounds, each round won by the agent whose goal of largest utility is best. The winner then takes
+(`rollout_choice`, the rounds' choice), instead of that goal, the best of its `k` goals of largest
+utility (the same utility, given the goals assigned so far; ties to the earlier cell in BFS order, so
+the first is `belief`'s goal) after a rollout of `steps` steps adds to each what the agent would find
+on the way:
 
 * the rollout walks the agent along its shortest path to the candidate (the path `belief` walks:
   from the goal back, each time to the first neighbour one step nearer) for min(steps, path
@@ -28,9 +30,9 @@ two line-of-sight checks for each cell of the (2 radius + 1)^2 window.
 import taichi as ti
 
 from .belief import seen_from
-from .belief_search import MASS_UNIT, belief_tables, best_goal, goal_gain, goal_utility
-from .common import F32_3, FREE, I32_1, I32_2, I32_3, I8_3, U8_1, WALL, copied_in
-from .coordination import ASSIGNED, GOAL, REACHED, assign_rounds, search_from_agent, step_towards_goals
+from .belief_search import MASS_UNIT, goal_gain, goal_utility
+from .common import FREE, WALL
+from .coordination import GOAL, REACHED
 from .paths import NO_CELL, step_back
 
 MAX_K = 8                               # the most candidates a rollout scores (planner.lookahead_k)
@@ -135,30 +137,7 @@ def rollout_goal(known: ti.template(), belief: ti.template(), dist: ti.template(
 def rollout_choice(known: ti.template(), dist: ti.template(), queue: ti.template(), integral: ti.template(),
                    state: ti.template(), e: ti.i32, a: ti.i32, goal: ti.i32, params: ti.template(),
                    extra: ti.template()) -> ti.i32:
-    """The round winner's goal for coordination.assign_rounds: `rollout_goal` among its top k;
-    extra = (belief, (k, steps, unknown_milli))."""
+    """The round winner's goal (the `choose` of kernels/assignment.round_take and coordination.assign_rounds):
+    `rollout_goal` among its top k; extra = (belief, (k, steps, unknown_milli))."""
     return rollout_goal(known, extra[0], dist, queue, integral, state, e, a, state[e, a, REACHED],
                         state[e, a, GOAL], params, extra[1])
-
-
-@ti.kernel
-def lookahead_actions(known: I8_3, belief: F32_3, step: I32_1, episode: I32_1, agent_pos: I32_3, active: U8_1,
-                      dist: I32_3, queue: I32_3, integral: I32_2, state: I32_3, actions: I32_2, seed: ti.u32,
-                      radius: ti.i32, offset: ti.i32, unknown_milli: ti.i32, explore_mass: ti.i32,
-                      hysteresis_milli: ti.i32, rank_milli: ti.i32, avoid_agents: ti.i32, k: ti.i32, steps: ti.i32):
-    """actions[e, a] for every agent of the active environments (see the module docstring).
-
-    integral: (E, LAYERS * (H+1) * (W+1)) scratch for the summed-area tables."""
-    copied_in(actions)   # written for the active environments only, never read
-    for e, a in actions:
-        if active[e]:
-            search_from_agent(known, dist, queue, agent_pos, state, episode, e, a, avoid_agents)
-    for e in range(actions.shape[0]):
-        if active[e]:
-            belief_tables(known, belief, integral, e, unknown_milli, explore_mass)
-            for a in range(agent_pos.shape[1]):
-                state[e, a, ASSIGNED] = 0
-            assign_rounds(known, dist, queue, integral, agent_pos, state, e, avoid_agents,
-                          ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli), best_goal, rollout_choice,
-                          (belief, ti.math.ivec3(k, steps, unknown_milli)))
-            step_towards_goals(known, dist, agent_pos, state, actions, seed, episode, step[e], e)

@@ -69,19 +69,24 @@ class RescuePolicy(Policy):
 class AssignmentRounds:
     """Burgard's greedy assignment of a goal-assigning planner as launches (kernels/assignment.py): N rounds,
     each the unassigned agents' best goals in parallel (goal_of), the searches through teammates in index
-    order (with avoid_agents), and the round winner's goal."""
+    order (with avoid_agents), and the round winner's goal: the one goal_of found (choose =
+    coordination.keep_goal) or the one `choose` picks from the choice map (kernels/lookahead.py)."""
 
-    def __init__(self, env, goal_of, params, avoid_agents: bool):
+    def __init__(self, env, goal_of, params, avoid_agents: bool, choose=coordination.keep_goal, choice_params=()):
         E, N = env.num_envs, env.num_agents
         self.score = torch.zeros((E, N, 3), dtype=torch.int64, device=env.device)
         self.pending = torch.full((E,), -1, dtype=torch.int32, device=env.device)
-        self.goal_of = goal_of
+        self.no_map = torch.zeros((1, 1, 1), dtype=torch.float32, device=env.device)   # for a choose that reads none
+        self.goal_of, self.choose = goal_of, choose
         self.params = assignment.PARAMS(*(list(params) + [0] * (5 - len(params))))
+        self.choice_params = assignment.CHOICE_PARAMS(*(list(choice_params) + [0] * (3 - len(choice_params))))
         self.avoid_agents = bool(avoid_agents)
 
-    def assign(self, env, integral: torch.Tensor, state: torch.Tensor, active: torch.Tensor) -> None:
+    def assign(self, env, integral: torch.Tensor, state: torch.Tensor, active: torch.Tensor,
+               choice_map: torch.Tensor | None = None) -> None:
         """Every agent of the active environments gets state[..., GOAL] (the search-start kernel has run)."""
         args = (env.known, env.bfs_dist, env.bfs_queue, integral)
+        choice_map = self.no_map if choice_map is None else choice_map
         N = env.num_agents
         for r in range(N):
             assignment.round_scores(*args, state, self.score, active, self.params, self.goal_of)
@@ -89,8 +94,8 @@ class AssignmentRounds:
                 for _ in range(N - r):
                     assignment.round_through(*args, env.agent_pos, state, self.score, self.pending, active,
                                              self.params, self.goal_of)
-            assignment.round_take(*args, state, self.score, self.pending, active, self.params, self.goal_of,
-                                  coordination.keep_goal, 0)
+            assignment.round_take(*args, state, self.score, self.pending, active, self.params, choice_map,
+                                  self.choice_params, self.goal_of, self.choose)
 
 
 @register_policy("coordinated")
@@ -164,7 +169,12 @@ class BeliefPolicy(Policy):
                         round(p.belief_rank_cost * 1000), int(p.avoid_agents))
         radius, offset, unknown_milli, explore_mass, hysteresis_milli, rank_milli, avoid = self._params
         self._start = (unknown_milli, explore_mass, avoid)
-        self.rounds = AssignmentRounds(env, belief_search.best_goal, (radius, offset, hysteresis_milli, rank_milli), avoid)
+        self.rounds = AssignmentRounds(env, belief_search.best_goal, (radius, offset, hysteresis_milli, rank_milli),
+                                       avoid, *self._choice(unknown_milli))
+
+    def _choice(self, unknown_milli: int) -> tuple:
+        """The round winner's choice and its parameters: the goal the rounds found."""
+        return coordination.keep_goal, ()
 
     @property
     def belief(self) -> torch.Tensor:
@@ -178,7 +188,7 @@ class BeliefPolicy(Policy):
         """The actions of the active environments under `belief` (E, H, W): the search, the rounds, the moves."""
         belief_search.belief_search_start(env.known, belief, env.episode, env.agent_pos, active, env.bfs_dist,
                                           env.bfs_queue, self.integral, self.state, *self._start)
-        self.rounds.assign(env, self.integral, self.state, active)
+        self.rounds.assign(env, self.integral, self.state, active, belief)
         coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist,
                                 self.state, self.actions, env.seed)
         return self.actions
@@ -202,14 +212,9 @@ class BeliefLookaheadPolicy(BeliefPolicy):
                            lookahead_parameter(p, "lookahead_steps", 0, 10_000))
         super().reset(env)
 
-    def act(self, env) -> torch.Tensor:
-        self._check(env)
-        active = self.active(env)
-        self.tracker.update(env, active)
-        lookahead.lookahead_actions(env.known, self.tracker.belief, env.step_count, env.episode, env.agent_pos,
-                                    active, env.bfs_dist, env.bfs_queue, self.integral, self.state, self.actions,
-                                    env.seed, *self._params, *self._lookahead)
-        return self.actions
+    def _choice(self, unknown_milli: int) -> tuple:
+        """The round winner's goal: the best of its top k after the rollout over the belief."""
+        return lookahead.rollout_choice, (*self._lookahead, unknown_milli)
 
 
 def lookahead_parameter(planner, key: str, lo: int, hi: int) -> int:
