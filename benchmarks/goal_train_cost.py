@@ -46,7 +46,7 @@ def measure(algo: str, args, maps: str) -> dict:
 
     from hmasar_ti import load_config
     from hmasar_ti.config import CONFIG_DIR
-    from hmasar_ti.kernels import belief_search, coordination, goal_candidates as gc
+    from hmasar_ti.kernels import assignment, belief_search, coordination, goal_candidates as gc
     from hmasar_ti.policies.planners import TargetBelief
     from hmasar_ti.precision import device_name
     from hmasar_ti.trainer import Trainer
@@ -65,8 +65,9 @@ def measure(algo: str, args, maps: str) -> dict:
         trainer.algo.act = timed(timers, "act", act)
         trainer.algo.update = timed(timers, "update", update)
         patched = {(module, name): getattr(module, name) for module, name in
-                   ((belief_search, "belief_search_start"), (gc, "goal_round"), (gc, "goal_commit"),
-                    (coordination, "goal_steps"))}
+                   ((belief_search, "belief_search_start"), (assignment, "round_scores"), (assignment, "round_through"),
+                    (assignment, "round_select"), (gc, "round_candidates"), (gc, "round_slot"),
+                    (gc, "round_features"), (gc, "goal_commit"), (coordination, "goal_steps"))}
         for (module, name), fn in patched.items():
             setattr(module, name, timed(timers, "features", fn))
         belief_update = TargetBelief.update

@@ -12,7 +12,7 @@ from hmasar_ti import load_maps
 from hmasar_ti.checkpoint import CheckpointError, export_model, load_checkpoint
 from hmasar_ti.config import ConfigError
 from hmasar_ti.env import SearchEnv
-from hmasar_ti.kernels import goal_candidates as gc
+from hmasar_ti.kernels import coordination, goal_candidates as gc
 from hmasar_ti.network import GoalActor
 from hmasar_ti.policies import BeliefPolicy, PolicyError, load_learned, make_policy
 from hmasar_ti.policies.goal import GoalPolicy, GoalRounds
@@ -121,6 +121,49 @@ def test_candidates_and_features_agree_with_a_plain_python_bfs():
             # the committed goals are the chosen candidates, nothing the mask forbids
             assert [chosen[a] for a in range(N)] == final_goal[e].tolist()
     assert checked > 100
+
+
+def test_the_candidates_are_the_greedy_picks_of_the_planners_utility():
+    """Slot 0 is the reached cell of largest utility, each later slot the one of next largest utility more
+    than goal.separation cells from every earlier slot (ties to the earlier cell in BFS order), in plain
+    Python over the utilities the round computed (util_num / util_den, the round agent's BFS order)."""
+    cfg = make_cfg("env.scenario=beta", "env.num_agents=3", "goal.candidates=8", "goal.separation=2")
+    S, sep = cfg.env.map_size, 2
+    env = SearchEnv(cfg, load_maps("generated:3:2"), 3, seed=5)
+    env.reset()
+    rounds = GoalRounds(env, cfg)
+    gen = torch.Generator().manual_seed(2)
+    active = torch.ones(3, dtype=torch.uint8)
+    checked = 0
+
+    def choose(r, agent, cand, feats):
+        nonlocal checked
+        for e in range(3):
+            a = int(agent[e])
+            if a < 0 or cand[e, 0] < 0:
+                continue
+            reached = int(rounds.state[e, a, coordination.REACHED])
+            queue = env.bfs_queue[e, a].tolist()
+            utils = [(int(rounds.util_num[e, i]), int(rounds.util_den[e, i]), queue[i]) for i in range(1, reached)]
+            picks = []
+            for _ in range(cand.shape[1]):
+                best = None
+                for num, den, cell in utils:
+                    apart = all(max(abs(cell // S - p // S), abs(cell % S - p % S)) > sep for p in picks)
+                    if num > 0 and apart and (best is None or num * best[1] > best[0] * den):
+                        best = (num, den, cell)
+                if best is None:
+                    break
+                picks.append(best[2])
+            assert cand[e, :len(picks)].tolist() == picks and bool((cand[e, len(picks):] < 0).all())
+            checked += len(picks)
+        valid = (cand >= 0).float()
+        valid[:, 0] = 1.0
+        return torch.multinomial(valid, 1, generator=gen).squeeze(1)
+
+    for _ in range(25):
+        env.step(rounds.decide(env, active, choose).long())
+    assert checked > 200
 
 
 def test_rounds_commit_only_valid_candidates():

@@ -127,12 +127,16 @@ def test_planner_episodes_on_vulkan_equal_the_cpu_backend(tmp_path):
             (a["policy"], a["scenario"])
 
 
-# the rule tests, the reference trajectories, the fused step against the per-rule reference, and
-# the batch-size independence of evaluation, run again with every make_cfg config on Vulkan
+# the rule tests, the reference trajectories, the fused step against the per-rule reference, the
+# batch-size independence of evaluation and the goal-level policy's rounds, run again with every
+# make_cfg config on Vulkan
 RULE_TESTS = ["tests/test_env_rules.py", "tests/test_env_reference.py",
               "tests/test_step.py::test_step_equals_the_separate_kernels",
               "tests/test_step.py::test_held_episodes_stay_as_they_ended",
-              "tests/test_evaluation.py::test_results_do_not_depend_on_the_batch_size"]
+              "tests/test_evaluation.py::test_results_do_not_depend_on_the_batch_size",
+              "tests/test_goal_policy.py::test_the_untrained_policy_is_the_belief_planner[beta-3]",
+              "tests/test_goal_policy.py::test_candidates_and_features_agree_with_a_plain_python_bfs",
+              "tests/test_goal_policy.py::test_the_candidates_are_the_greedy_picks_of_the_planners_utility"]
 
 
 def test_rule_tests_pass_on_vulkan():
@@ -147,6 +151,58 @@ def test_rule_tests_pass_on_vulkan():
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     assert "HMASAR_TEST_ARCH vulkan" in run.stdout   # they ran on Vulkan, not the CPU
     assert " passed" in run.stdout and " failed" not in run.stdout
+
+
+GOAL_PROBE = """
+import sys, torch
+sys.path.insert(0, sys.argv[2])
+from conftest import make_cfg
+from hmasar_ti import load_maps
+from hmasar_ti.env import SearchEnv
+from hmasar_ti.network import GoalActor
+from hmasar_ti.policies.goal import GoalPolicy
+cfg = make_cfg("env.scenario=beta", "env.num_agents=3", "fast_math=false")
+torch.manual_seed(0)
+actors = [GoalActor.from_config(cfg).eval() for _ in range(3)]
+for actor in actors:   # a correction that moves the arg-max off the planner's goal
+    torch.nn.init.normal_(actor.head.weight, std=1.0)
+policy = GoalPolicy(cfg, actors, 3)
+env = SearchEnv(cfg, load_maps("generated:4:7"), 4, seed=2)
+env.reset()
+policy.reset(env)
+out = {"actions": [], "goal": [], "reward": []}
+for _ in range(40):
+    a = policy.act(env).clone()
+    out["actions"].append(a)
+    out["goal"].append(policy.goal.clone())
+    out["reward"].append(env.step(a.long())[1].clone())
+torch.save({k: torch.stack(v) for k, v in out.items()}, sys.argv[1])
+"""
+
+
+def test_goal_policy_on_vulkan_equals_the_cpu_backend(tmp_path):
+    """hct_goal with a correction that is not zero (the arg-max leaves the planner's goal): the same
+    goals, actions and rewards on both backends, step for step."""
+    from conftest import taichi_backend
+    reason = taichi_backend("vulkan")
+    if reason:
+        pytest.skip(reason)
+    import os
+    import torch
+    probe = tmp_path / "goal_probe.py"   # Taichi compiles kernels from their source file
+    probe.write_text(GOAL_PROBE)
+    results = {}
+    for device in ("cpu", "vulkan"):
+        env = {**os.environ, "HMASAR_TEST_DEVICE": device}
+        run = subprocess.run([sys.executable, str(probe), str(tmp_path / f"{device}.pt"), str(ROOT / "tests")],
+                             cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+        assert run.returncode == 0, run.stderr[-3000:]
+        assert ("Taichi kernels run on vulkan" in run.stderr) == (device == "vulkan")
+        results[device] = torch.load(tmp_path / f"{device}.pt")
+    cpu, gpu = results["cpu"], results["vulkan"]
+    assert (cpu["goal"] >= 0).any()
+    for key in cpu:
+        assert torch.equal(cpu[key], gpu[key]), key
 
 
 LOOP_PROBE = """

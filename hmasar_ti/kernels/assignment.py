@@ -14,7 +14,9 @@ kinds of launch over the tensors the planner hands in:
    so and scores again; the agents after it score again, since their rank terms read its new
    distances. This is the order in which `round_winner` meets them, so the choices are the same;
 3. `round_take`: the agents after the last re-search score again, then per environment the
-   unassigned agent whose best goal is best (ties to the lower index) takes choose(...) of it.
+   unassigned agent whose best goal is best (ties to the lower index) takes choose(...) of it; or
+   `round_select`, for a policy that makes the round's choice itself (kernels/goal_candidates.py):
+   the same winner and its best goal, written out, nothing assigned.
 
 goal_of and choose are the ti.func arguments `assign_rounds` takes; choose's `extra` is
 (choice_map, choice_params), the planner's map and parameters for it (kernels/lookahead.py: the
@@ -25,8 +27,9 @@ BFS went through its teammates in the last `round_through` (-1 none); score: (E,
 import taichi as ti
 
 from .common import F32_3, I32_1, I32_2, I32_3, I8_3, U8_1, copied_in
-from .coordination import ASSIGNED, GOAL, REACHED, THROUGH, better_goal, search_through_teammates
+from .coordination import ASSIGNED, GOAL, I64_4, REACHED, THROUGH, better_goal, search_through_teammates
 
+I64_2D = ti.types.ndarray(dtype=ti.i64, ndim=2)
 I64_3D = ti.types.ndarray(dtype=ti.i64, ndim=3)
 PARAMS = ti.types.vector(5, ti.i32)   # goal_of's parameters (its planner names them), unused ones 0
 CHOICE_PARAMS = ti.types.vector(3, ti.i32)   # choose's parameters, unused ones 0
@@ -49,6 +52,24 @@ def rescore_after_pending(known: ti.template(), dist: ti.template(), queue: ti.t
     p = pending[e]
     if active[e] and p >= 0 and a > p and not state[e, a, ASSIGNED]:
         score_agent(known, dist, queue, integral, state, score, e, a, params, goal_of)
+
+
+@ti.func
+def round_winner_of(state: ti.template(), score: ti.template(), e: ti.i32) -> I64_4:
+    """(agent, goal, utility numerator, denominator) of the unassigned agent whose scored goal is best
+    (coordination.better_goal: ties to the lower index); agent -1 when every agent is assigned."""
+    pick = -1
+    pick_goal = ti.i64(-1)
+    pick_num = ti.i64(0)
+    pick_den = ti.i64(1)
+    for a in range(score.shape[1]):
+        if not state[e, a, ASSIGNED]:
+            if better_goal(score[e, a, 0], score[e, a, 1], score[e, a, 2], pick, pick_goal, pick_num, pick_den):
+                pick = a
+                pick_goal = score[e, a, 0]
+                pick_num = score[e, a, 1]
+                pick_den = score[e, a, 2]
+    return I64_4(ti.cast(pick, ti.i64), pick_goal, pick_num, pick_den)
 
 
 @ti.kernel
@@ -93,22 +114,30 @@ def round_take(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2,
         rescore_after_pending(known, dist, queue, integral, state, score, pending, active, e, a, params, goal_of)
     for e in range(score.shape[0]):
         if active[e]:
-            pick = -1
-            pick_goal = ti.i64(-1)
-            pick_num = ti.i64(0)
-            pick_den = ti.i64(1)
-            for a in range(score.shape[1]):
-                if not state[e, a, ASSIGNED]:
-                    if better_goal(score[e, a, 0], score[e, a, 1], score[e, a, 2], pick, pick_goal, pick_num,
-                                   pick_den):
-                        pick = a
-                        pick_goal = score[e, a, 0]
-                        pick_num = score[e, a, 1]
-                        pick_den = score[e, a, 2]
+            win = round_winner_of(state, score, e)
+            pick = ti.cast(win[0], ti.i32)
             if pick >= 0:
-                goal = ti.cast(pick_goal, ti.i32)
+                goal = ti.cast(win[1], ti.i32)
                 if goal >= 0:
                     goal = choose(known, dist, queue, integral, state, e, pick, goal, params, (choice_map, choice_params))
                 state[e, pick, GOAL] = goal
                 state[e, pick, ASSIGNED] = 1
+            pending[e] = -1
+
+
+@ti.kernel
+def round_select(known: I8_3, dist: I32_3, queue: I32_3, integral: I32_2,
+                 state: I32_3, score: I64_3D, pending: I32_1, active: U8_1, params: PARAMS, winner: I64_2D,
+                 goal_of: ti.template()):
+    """Launch 3 of a round whose choice is made elsewhere: the last re-search's followers score again, then
+    winner[e] = (agent, its best goal, utility numerator, denominator) of the round's winner (agent -1
+    when every agent is assigned), nothing assigned; pending is cleared for the next round."""
+    copied_in(winner)   # written for the active environments only, never read
+    for e, a in ti.ndrange(score.shape[0], score.shape[1]):
+        rescore_after_pending(known, dist, queue, integral, state, score, pending, active, e, a, params, goal_of)
+    for e in range(score.shape[0]):
+        if active[e]:
+            win = round_winner_of(state, score, e)
+            for k in ti.static(range(4)):
+                winner[e, k] = win[k]
             pending[e] = -1

@@ -32,9 +32,8 @@ O(N^3 * reached cells) look-ups per environment.
 
 The planner's launches: `coordinated_search_start` (steps 1-2), the rounds of step 3 as
 kernels/assignment.py runs them (one thread per agent, `coordinated_goal` scoring), `goal_steps`.
-`assign_rounds` / `round_winner` are the same rounds in one thread per environment, which the
-lookahead (it re-scores a winner's goal by a rollout, kernels/lookahead.py) and the goal-level
-policy's rounds (kernels/goal_candidates.py) use.
+`assign_rounds` / `round_winner` are the same rounds in one thread per environment, the reference
+the launches are tested against (tests/test_planners.py).
 """
 import taichi as ti
 

@@ -16,7 +16,7 @@ import torch
 from ..config import Config
 from ..kernels import belief_search, coordination, goal_candidates as gc
 from .base import Policy, PolicyError
-from .planners import TargetBelief
+from .planners import AssignmentRounds, TargetBelief
 
 # choose(round, round_agent (E,) int32, cand (E, C) int32, feats (E, C, F) float32) -> choice (E,) int64
 Choose = Callable[[int, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -28,6 +28,14 @@ def candidate_count(cfg: Config) -> int:
     if isinstance(c, bool) or not isinstance(c, int) or not 1 <= c <= gc.MAX_CANDIDATES:
         raise PolicyError(f"goal.candidates = {c!r}; expected an integer in 1..{gc.MAX_CANDIDATES}")
     return c
+
+
+def log_prior(cand: torch.Tensor, feats: torch.Tensor) -> None:
+    """feats[..., F_PRIOR]: the kernel's utility ratio (0, 1] becomes its logarithm, 0 in the empty slots.
+    The logarithm is torch's so that every Taichi backend gives the same features: SPIR-V's is
+    implementation-defined in its last bits (docs/gpu.md)."""
+    prior = feats[..., gc.F_PRIOR]
+    prior.copy_(torch.where(cand >= 0, torch.log(prior).clamp(max=0.0), torch.zeros_like(prior)))
 
 
 class GoalRounds:
@@ -44,6 +52,8 @@ class GoalRounds:
         self.integral = torch.zeros((E, belief_search.LAYERS * (S + 1) * (S + 1)), **i32)
         self.util_num = torch.zeros((E, S * S), dtype=torch.int64, device=dev)
         self.util_den = torch.ones((E, S * S), dtype=torch.int64, device=dev)
+        self.excluded = torch.zeros((E, S * S), dtype=torch.uint8, device=dev)
+        self.winner = torch.full((E, 4), -1, dtype=torch.int64, device=dev)
         self.round_agent = torch.full((E,), -1, **i32)
         self.cand = torch.full((E, C), -1, **i32)
         self.feats = torch.zeros((E, C, gc.FEATURES), dtype=torch.float32, device=dev)
@@ -57,6 +67,8 @@ class GoalRounds:
         self.separation = int(cfg.goal.separation)
         c = env.cfg.env
         self.stale_steps, self.max_steps, self.num_targets = int(c.stale_steps), int(c.max_steps), int(env.num_targets)
+        self.utility = (self.radius, self.offset, self.hysteresis_milli, self.rank_milli)
+        self.assignment = AssignmentRounds(env, belief_search.best_goal, self.utility, self.avoid_agents)
 
     def decide(self, env, active: torch.Tensor, choose: Choose) -> torch.Tensor:
         """(E, N) int32 actions of the active environments (active (E,) uint8), every round's goal from
@@ -66,11 +78,17 @@ class GoalRounds:
                                           env.bfs_dist, env.bfs_queue, self.integral, self.state, self.unknown_milli,
                                           self.explore_mass, self.avoid_agents)
         for r in range(env.num_agents):
-            gc.goal_round(env.known, env.last_seen, env.step_count, env.found, env.agent_pos, active, env.bfs_dist,
-                          env.bfs_queue, self.integral, self.state, self.util_num, self.util_den, self.round_agent,
-                          self.cand, self.feats, r, self.radius, self.offset, self.hysteresis_milli, self.rank_milli,
-                          self.avoid_agents, self.explore_mass, self.separation, self.stale_steps, self.max_steps,
-                          self.num_targets)
+            self.assignment.select(env, self.integral, self.state, active, r, self.winner)
+            gc.round_candidates(env.known, active, env.bfs_dist, env.bfs_queue, self.integral, self.state, self.winner,
+                                self.round_agent, self.cand, self.feats, self.util_num, self.util_den, self.excluded,
+                                *self.utility)
+            for slot in range(1, self.cand.shape[1]):
+                gc.round_slot(env.known, active, env.bfs_queue, self.state, self.round_agent, self.cand, self.util_num,
+                              self.util_den, self.excluded, slot, self.separation)
+            gc.round_features(env.known, env.last_seen, env.step_count, env.found, active, env.bfs_dist,
+                              self.integral, self.state, self.winner, self.round_agent, self.cand, self.feats, r,
+                              *self.utility, self.explore_mass, self.stale_steps, self.max_steps, self.num_targets)
+            log_prior(self.cand, self.feats)
             choice = choose(r, self.round_agent, self.cand, self.feats)
             gc.goal_commit(active, self.state, self.round_agent, self.cand, choice.contiguous())
         coordination.goal_steps(env.known, env.step_count, env.episode, env.agent_pos, active, env.bfs_dist,

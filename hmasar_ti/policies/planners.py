@@ -85,17 +85,29 @@ class AssignmentRounds:
     def assign(self, env, integral: torch.Tensor, state: torch.Tensor, active: torch.Tensor,
                choice_map: torch.Tensor | None = None) -> None:
         """Every agent of the active environments gets state[..., GOAL] (the search-start kernel has run)."""
-        args = (env.known, env.bfs_dist, env.bfs_queue, integral)
         choice_map = self.no_map if choice_map is None else choice_map
-        N = env.num_agents
-        for r in range(N):
-            assignment.round_scores(*args, state, self.score, active, self.params, self.goal_of)
-            if self.avoid_agents:   # at most one search through teammates per unassigned agent
-                for _ in range(N - r):
-                    assignment.round_through(*args, env.agent_pos, state, self.score, self.pending, active,
-                                             self.params, self.goal_of)
+        for r in range(env.num_agents):
+            args = self._score(env, integral, state, active, r)
             assignment.round_take(*args, state, self.score, self.pending, active, self.params, choice_map,
                                   self.choice_params, self.goal_of, self.choose)
+
+    def select(self, env, integral: torch.Tensor, state: torch.Tensor, active: torch.Tensor, round_index: int,
+               winner: torch.Tensor) -> None:
+        """Round `round_index` up to its winner, nothing assigned: winner (E, 4) int64 = (agent, its best goal,
+        utility numerator, denominator), agent -1 once every agent is assigned (the caller assigns)."""
+        args = self._score(env, integral, state, active, round_index)
+        assignment.round_select(*args, state, self.score, self.pending, active, self.params, winner, self.goal_of)
+
+    def _score(self, env, integral, state, active, round_index: int) -> tuple:
+        """The unassigned agents' best goals of a round, the searches through teammates included; returns
+        the map arguments of the round's launches."""
+        args = (env.known, env.bfs_dist, env.bfs_queue, integral)
+        assignment.round_scores(*args, state, self.score, active, self.params, self.goal_of)
+        if self.avoid_agents:   # at most one search through teammates per unassigned agent
+            for _ in range(env.num_agents - round_index):
+                assignment.round_through(*args, env.agent_pos, state, self.score, self.pending, active,
+                                         self.params, self.goal_of)
+        return args
 
 
 @register_policy("coordinated")
