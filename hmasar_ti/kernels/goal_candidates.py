@@ -65,8 +65,9 @@ def round_candidates(known: I8_3, active: U8_1, dist: I32_3, queue: I32_3, integ
     and excluded[e, i] = 0 for the slots' picks (`round_slot`)."""
     num_agents = state.shape[1]
     params = ti.math.ivec4(radius, offset, hysteresis_milli, rank_milli)
-    copied_in(round_agent)   # written for the active environments (the utilities for the reached cells) only,
-    copied_in(cand)          # never read
+    # written for the active environments (the utilities for the cells reached) only, never read
+    copied_in(round_agent)
+    copied_in(cand)
     copied_in(feats)
     copied_in(util_num)
     copied_in(util_den)
