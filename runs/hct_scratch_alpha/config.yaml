@@ -131,6 +131,7 @@ robot:
   cell_size_m: 0.25
   step_period_s: 3.5
   control_dt_s: 0.01
+  wait_for_leader: true
 eval:
   maps: ../shared/maps/dungeon_train.npz:5413:5663
   fallback_maps: generated:250:1
