@@ -47,6 +47,7 @@ algo:
   minibatch_size: 0       # samples per gradient step (the rollout is split into minibatches of this size, the tail smaller); 0 = the whole rollout at once. 0: with 512, HCT took 4x the steps per epoch, approx-KL rose to 0.09 and the policy's entropy collapsed within 20 minutes
   micro_batch: 512        # samples per forward/backward pass: a minibatch's gradient is accumulated over chunks of this size (same maths, activations in cache), and every no-grad pass runs in such chunks; 0 = the whole minibatch. 512: fastest per sample in bf16 on the 2-core dev box
   critic_input: agent     # agent: V(o_i) per agent from its own map, on its own reward | team: one V(s) per environment over the team map + time-used plane, on the team reward (HARL's EP state; truncations become terminations, since time is in the state)
+  critic_privileged: false  # not in the paper; team critic only: two more planes of training-time state the actors never see, the number of active targets in each cell and the whole map's walls (an asymmetric, centralised critic: the value need not guess where the targets are)
   batched_act: auto       # stacked: the N actors act in one grouped pass (network.stacked_logits) | loop: N calls | auto: stacked on CUDA, loop on the CPU, where the grouped pass measured slower
   share_actor: false      # true: one actor for all agents (MAPPO-style) | false: one per agent (HAPPO/HCT)
   rollout_steps: 32       # environment steps per environment collected per iteration

@@ -201,6 +201,22 @@ class SearchEnv:
                         self._ep_index)
         return self.obs, self.reward, done, info
 
+    def privileged_state(self, out: torch.Tensor | None = None) -> torch.Tensor:
+        """Training-time state no actor sees, for a centralised critic (algo.critic_privileged):
+        (E, 2, S, S) uint8, plane 0 the number of active targets in each cell, plane 1 the episode's map
+        (1 = wall). Written into `out` where given; torch ops on the state tensors, no host copy."""
+        E, S = self.num_envs, self.map_size
+        if out is None:
+            out = torch.empty((E, 2, S, S), dtype=torch.uint8, device=self.device)
+        pos = self.target_pos.long()                                          # (E, K, 2), -1 = inactive
+        active = (pos[..., 0] >= 0).to(torch.uint8)                           # (E, K)
+        cell = pos[..., 0].clamp(min=0) * S + pos[..., 1].clamp(min=0)        # (E, K) an inactive one adds 0 at 0
+        targets = torch.zeros((E, S * S), dtype=torch.uint8, device=self.device)
+        targets.scatter_add_(1, cell, active)
+        out[:, 0].copy_(targets.view(E, S, S))
+        out[:, 1].copy_(self.maps[(self.episode % self.num_maps).long()])     # the map episode e runs on
+        return out
+
     def snapshot(self) -> dict:
         """The state as numpy arrays (docs/rules.md §Interfaces); for tests and tools, not for the inner loop."""
         walls = self.maps[(self.episode % self.num_maps).long()]

@@ -30,7 +30,8 @@ Actor and critic have separate parameters (HAPPO: one actor per agent, one criti
 either each agent's own observation (`algo.critic_input: agent`, one value per agent: the team shares
 one known map, docs/rules.md §World, so each agent's map already holds the whole team's knowledge) or the team state
 (`team`, configs/hct.yaml's default: `team_state`, the agents' maps merged plus a plane of the share of
-the step limit used, one value per environment; `Critic(in_channels=2)`).
+the step limit used, one value per environment; `Critic(in_channels=2)`). With `algo.critic_privileged`
+the team critic also sees training-time state the actors never do (the targets, the whole map).
 """
 from __future__ import annotations
 
@@ -278,8 +279,13 @@ class Critic(_MixerNet):
         return self.head(self.trunk(obs)).squeeze(-1).float()  # (B,) fp32 whatever autocast did inside
 
 
-def team_state(obs: torch.Tensor, time_frac: torch.Tensor) -> torch.Tensor:
-    """The team critic's input (HARL's "EP" state): (B, N, S, S) observations, (B,) time -> (B, 2, S, S).
+PRIVILEGED_PLANES = 2   # env.privileged_state: the active targets' cells, the map's walls
+
+
+def team_state(obs: torch.Tensor, time_frac: torch.Tensor, privileged: torch.Tensor | None = None) -> torch.Tensor:
+    """The team critic's input (HARL's "EP" state): (B, N, S, S) observations, (B,) time -> (B, 2, S, S),
+    or (B, 2 + PRIVILEGED_PLANES, S, S) with the training-time state `privileged` (B, P, S, S) appended
+    (algo.critic_privileged; env.privileged_state).
 
     Channel 0 is the shared timestamp map with every agent's current cell marked 5.5: the agents' maps
     differ only in the marks (docs/rules.md §Observation: own marks are negative, teammates' are 5.5), so their elementwise
@@ -288,7 +294,15 @@ def team_state(obs: torch.Tensor, time_frac: torch.Tensor) -> torch.Tensor:
     constant over the plane, so that the value can know how much of the episode is left."""
     team = obs.amax(1)                                                # (B, S, S)
     plane = time_frac.to(obs.dtype)[:, None, None].expand_as(team)    # (B, S, S)
-    return torch.stack([team, plane], 1)                              # (B, 2, S, S)
+    state = torch.stack([team, plane], 1)                             # (B, 2, S, S)
+    if privileged is None:
+        return state
+    return torch.cat([state, privileged.to(obs.dtype)], 1)            # (B, 2 + P, S, S)
+
+
+def critic_channels(team: bool, privileged: bool) -> int:
+    """Input planes of the critic: 1 (an agent's map), 2 (team_state) or 2 + PRIVILEGED_PLANES."""
+    return (2 + (PRIVILEGED_PLANES if privileged else 0)) if team else 1
 
 
 def stacked_logits(actors: Sequence[Actor], obs: torch.Tensor) -> torch.Tensor:

@@ -39,6 +39,7 @@ from .config import REPO_ROOT, Config, load_config, resolve_path
 from .curriculum import Curriculum
 from .env import SearchEnv
 from .maps import resolve_training_maps
+from .network import PRIVILEGED_PLANES
 from .precision import describe_precision, device_name, tune_host_allocator
 from .run_folder import RunFolder
 
@@ -111,7 +112,8 @@ class Trainer:
             print(f"{tr.name}: {describe_precision(self.algo.precision, dev)}", file=sys.stderr)
         self.curriculum = Curriculum.from_config(cfg)
         E, N, S, T = tr.num_envs, cfg.env.num_agents, cfg.env.map_size, cfg.algo.rollout_steps
-        self.buf = Rollout.allocate(T, E, N, S, dev)
+        self.privileged = bool(cfg.algo.critic_privileged)    # the critic sees env.privileged_state
+        self.buf = Rollout.allocate(T, E, N, S, dev, PRIVILEGED_PLANES if self.privileged else 0)
         # device accumulators of episode statistics
         self.ep_return = torch.zeros(E, device=dev)          # (E,) running return (mean over agents) of each episode
         self.stats = torch.zeros(6, dtype=torch.float64, device=dev)  # episodes, return, success, found, length, collisions
@@ -159,7 +161,8 @@ class Trainer:
             obs = env.obs                                                   # (E, N, S, S) env's buffer
             buf.obs[t].copy_(obs)
             torch.div(env.step_count, env.step_limit, out=buf.time_frac[t])  # (E,) share of the step limit used
-            actions, logp, values = algo.act(obs, buf.time_frac[t], t)      # (E, N) x3
+            privileged = env.privileged_state(out=buf.privileged[t]) if self.privileged else None  # (E, P, S, S)
+            actions, logp, values = algo.act(obs, buf.time_frac[t], t, privileged)  # (E, N) x3
             buf.actions[t].copy_(actions)
             buf.logp[t].copy_(logp)
             buf.values[t].copy_(values)
@@ -187,6 +190,8 @@ class Trainer:
             self.ep_return.masked_fill_(done, 0.0)
         buf.next_obs.copy_(env.obs)
         torch.div(env.step_count, env.step_limit, out=buf.next_time_frac)
+        if self.privileged:
+            env.privileged_state(out=buf.next_privileged)
 
     def iterate(self) -> dict:
         """One iteration: rollout, update, curriculum. Returns the metrics row."""

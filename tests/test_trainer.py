@@ -98,10 +98,12 @@ RESUME_EXTRA = {"imitate": ["algo.imitation.probe_envs=2", "algo.imitation.buffe
                                    "algo.imitation.teacher=belief"],
                 # the goal-level policy's belief and goals are state a resume must restore; its actors move
                 # from the second iteration on
-                "hct_goal": ["algo.goal.critic_warmup_iterations=1"]}
+                "hct_goal": ["algo.goal.critic_warmup_iterations=1"],
+                # the privileged critic's planes come from the env's state, which a resume restores
+                "hct_goal+privileged": ["algo.goal.critic_warmup_iterations=1", "algo.critic_privileged=true"]}
 
 
-@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief", "hct_goal"])
+@pytest.mark.parametrize("algo", ["hct", "masac", "imitate", "imitate+belief", "hct_goal", "hct_goal+privileged"])
 def test_resumed_run_equals_uninterrupted(algo, tmp_path):
     maps = room_maps(8, 2)
     k = 6
@@ -328,6 +330,42 @@ def test_metrics_carry_the_diagnostics_and_the_team_critic_is_one_value_per_env(
     assert torch.equal(buf.values[..., 0], buf.values[..., 1])          # one V(s) per environment
     assert torch.all((buf.time_frac >= 0) & (buf.time_frac < 1))
     assert trainer.algo.critic.trunk.in_channels == 2
+
+
+def test_the_privileged_critic_reads_the_targets_and_the_map_and_no_actor_does(tmp_path):
+    cfg = tiny_cfg("hct", "train.total_steps=128", "algo.critic_input=team", "algo.critic_privileged=true")
+    trainer = Trainer(cfg, tmp_path, maps=room_maps(8, 2))
+    trainer.run()
+    algo, env, buf = trainer.algo, trainer.env, trainer.buf
+    assert algo.critic.trunk.in_channels == 4
+    assert all(actor.trunk.in_channels == 1 for actor in algo.actors)
+    # the rollout's last planes are the env's state at o_T: one mark per active target, the episode's walls
+    planes = buf.next_privileged.long()                                        # (E, 2, S, S)
+    snap = env.snapshot()
+    for e in range(env.num_envs):
+        expect = torch.zeros_like(planes[e, 0])
+        for (r, c), on in zip(snap["target_pos"][e].tolist(), snap["target_active"][e].tolist()):
+            if on:
+                expect[r, c] += 1
+        assert torch.equal(planes[e, 0], expect)
+        assert torch.equal(planes[e, 1], torch.as_tensor(snap["walls"][e]).long())
+    assert int(planes[:, 0].sum()) > 0
+    # the value changes with the targets' planes alone (the critic does read them)
+    obs, tf = buf.obs[0], buf.time_frac[0]
+    moved = buf.privileged[0].clone()
+    moved[:, 0] = moved[:, 0].roll(5, dims=-1)
+    with torch.no_grad():
+        assert not torch.equal(algo.values_of(obs, tf, buf.privileged[0]), algo.values_of(obs, tf, moved))
+    with pytest.raises(ValueError, match="algo.critic_privileged"):
+        algo.values_of(obs, tf)
+
+
+def test_the_privileged_critic_needs_the_team_critic_and_a_ppo_algorithm(tmp_path):
+    with pytest.raises(ValueError, match="algo.critic_input: team"):
+        Trainer(tiny_cfg("hct", "algo.critic_input=agent", "algo.critic_privileged=true"), tmp_path / "a",
+                maps=room_maps(8, 2))
+    with pytest.raises(ValueError, match="masac"):
+        Trainer(tiny_cfg("masac", "algo.critic_privileged=true"), tmp_path / "b", maps=room_maps(8, 2))
 
 
 def test_resume_accepts_keys_added_since_with_their_defaults(tmp_path):

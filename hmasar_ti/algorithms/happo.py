@@ -35,7 +35,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from ..network import Actor, Critic, sample_categorical, stacked_logits, team_state
+from ..network import Actor, Critic, critic_channels, sample_categorical, stacked_logits, team_state
 from ..precision import autocast, resolve_precision
 from .registry import load_actors, register
 from .losses import (clipped_surrogate, clipped_value_loss, compute_gae, explained_variance, normalize, policy_stats,
@@ -78,9 +78,13 @@ class HAPPO:
                              f" set algo.share_actor={str(self.shared_actor).lower()} (or pick another algorithm)")
         self.precision = resolve_precision(cfg.train.precision, device)
         self.team_critic = a.critic_input == "team"
+        self.privileged_critic = bool(a.critic_privileged)
+        if self.privileged_critic and not self.team_critic:
+            raise ValueError("algo.critic_privileged: true needs algo.critic_input: team (the privileged planes are "
+                             f"the team state's), got algo.critic_input: {a.critic_input}")
         self.batched_act = a.batched_act == "stacked" or (a.batched_act == "auto" and device.type == "cuda")
         self.actors = nn.ModuleList(self.make_actor(cfg) for _ in range(1 if self.shared_actor else N)).to(device)
-        self.critic = Critic.from_config(cfg, in_channels=2 if self.team_critic else 1).to(device)
+        self.critic = Critic.from_config(cfg, in_channels=critic_channels(self.team_critic, self.privileged_critic)).to(device)
         self.actor_opts = [torch.optim.Adam(actor.parameters(), lr=a.lr, eps=a.adam_eps) for actor in self.actors]
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, eps=a.adam_eps)
         self.value_norm = ValueNorm().to(device) if a.ppo.value_norm else None
@@ -123,35 +127,47 @@ class HAPPO:
                 return stacked_logits(list(self.actors), obs).float()
             return torch.stack([self.actors[i](obs[:, i]).float() for i in range(N)], 1)
 
-    def values_of(self, obs: torch.Tensor, time_frac: torch.Tensor | None) -> torch.Tensor:
-        """Critic output (normalised scale): obs (B, N, S, S), time_frac (B,) -> (B, N) (team: one value
-        per environment, repeated over the agents). In chunks, for memory."""
+    def critic_input(self, obs: torch.Tensor, time_frac: torch.Tensor | None,
+                     privileged: torch.Tensor | None) -> torch.Tensor:
+        """What the critic reads: the team state (B, 2[+P], S, S) or the agents' maps (B*N, S, S)."""
+        if not self.team_critic:
+            return obs.flatten(0, 1)
+        return team_state(obs, time_frac, privileged if self.privileged_critic else None)
+
+    def values_of(self, obs: torch.Tensor, time_frac: torch.Tensor | None,
+                  privileged: torch.Tensor | None = None) -> torch.Tensor:
+        """Critic output (normalised scale): obs (B, N, S, S), time_frac (B,), privileged (B, P, S, S) ->
+        (B, N) (team: one value per environment, repeated over the agents). In chunks, for memory."""
         B, N = obs.shape[:2]
         if self.team_critic and time_frac is None:
             raise ValueError("the team critic (algo.critic_input: team) needs time_frac (B,): the share of the "
                              "step limit used, a plane of its input")
+        if self.privileged_critic and privileged is None:
+            raise ValueError("the privileged critic (algo.critic_privileged: true) needs privileged (B, P, S, S): "
+                             "env.privileged_state, planes of its input")
         step = self.chunk_size(B)
         out = []
         with self.autocast():
             for s in range(0, B, step):
                 o = obs[s:s + step]
                 if self.team_critic:
-                    v = self.critic(team_state(o, time_frac[s:s + step]))                 # (b,)
+                    p = privileged[s:s + step] if self.privileged_critic else None
+                    v = self.critic(self.critic_input(o, time_frac[s:s + step], p))      # (b,)
                     out.append(v[:, None].expand(-1, N))
                 else:
                     out.append(self.critic(o.flatten(0, 1)).view(-1, N))                  # (b, N)
         return torch.cat(out)
 
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
-            t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """obs (E, N, S, S), time_frac (E,) -> actions (E, N) int64, log pi(a|o) (E, N), values (E, N);
-        t, the rollout slot, is for algorithms that label it (imitate)."""
+    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None, t: int | None = None,
+            privileged: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """obs (E, N, S, S), time_frac (E,), privileged (E, P, S, S) (the critic's alone) -> actions (E, N)
+        int64, log pi(a|o) (E, N), values (E, N); t, the rollout slot, is for algorithms that label it (imitate)."""
         logits = self._logits(obs)                                                   # (E, N, 4)
         logp_all = torch.log_softmax(logits, -1)                                     # (E, N, 4) fp32
         actions = sample_categorical(logp_all.exp(), self.gen)                       # (E, N)
         logp = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)                # (E, N)
-        return actions, logp, self.values_of(obs, time_frac)
+        return actions, logp, self.values_of(obs, time_frac, privileged)
 
     def _denorm(self, v: torch.Tensor) -> torch.Tensor:
         return self.value_norm.denormalize(v) if self.value_norm is not None else v
@@ -194,7 +210,7 @@ class HAPPO:
         # 1. GAE in return units
         with torch.no_grad():
             values = self._denorm(buf.values)                                           # (T, E, N)
-            last_values = self._denorm(self.values_of(buf.next_obs, buf.next_time_frac))  # (E, N)
+            last_values = self._denorm(self.values_of(buf.next_obs, buf.next_time_frac, buf.next_privileged))  # (E, N)
             final_values = self._final_values(buf)                                      # (T, E, N)
         dones = buf.dones                                                               # (T, E)
         truncated = torch.zeros_like(buf.truncated) if self.team_critic else buf.truncated  # (T, E)
@@ -219,6 +235,7 @@ class HAPPO:
         if a.ppo.normalize_advantages:
             adv_agents = normalize(adv_agents)
         return {"obs": buf.obs.view(B, N, S, S), "time_frac": buf.time_frac.reshape(B),
+                "privileged": buf.privileged.flatten(0, 1),
                 "actions": buf.actions.view(B, N), "logp": buf.logp.view(B, N), "adv": adv_agents.reshape(B, N),
                 "critic_old": critic_old, "returns": returns.reshape(-1)}
 
@@ -226,7 +243,7 @@ class HAPPO:
         diag = self.diagnostics()
         x = self.advantages(buf, diag)
         self.update_actors(x["obs"], x["actions"], x["logp"], x["adv"], diag)               # 3.
-        self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag)  # 4.
+        self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag, privileged=x["privileged"])  # 4.
         self.iteration += 1
         return diag.read()
 
@@ -325,9 +342,10 @@ class HAPPO:
         return diag
 
     def update_critic(self, obs: torch.Tensor, time_frac: torch.Tensor, old_values: torch.Tensor,
-                      returns: torch.Tensor, diag: Diagnostics | None = None, epochs: int | None = None) -> Diagnostics:
-        """L^value (eqs. 11-12). obs (B, N, S, S); old_values and returns (B*N,) per agent or (B,) team,
-        old_values as stored (normalised scale)."""
+                      returns: torch.Tensor, diag: Diagnostics | None = None, epochs: int | None = None,
+                      privileged: torch.Tensor | None = None) -> Diagnostics:
+        """L^value (eqs. 11-12). obs (B, N, S, S), privileged (B, P, S, S) where the critic reads it;
+        old_values and returns (B*N,) per agent or (B,) team, old_values as stored (normalised scale)."""
         a = self.cfg.algo
         diag = diag if diag is not None else self.diagnostics()
         B, N, S = obs.shape[0], obs.shape[1], obs.shape[-1]
@@ -342,7 +360,8 @@ class HAPPO:
                 def loss_of(s: int, e: int, mb=mb) -> torch.Tensor:
                     idx = mb[s:e]
                     with self.autocast():
-                        x = team_state(obs[idx], time_frac[idx]) if self.team_critic else flat[idx]
+                        x = (self.critic_input(obs[idx], time_frac[idx], privileged[idx] if self.privileged_critic else None)
+                             if self.team_critic else flat[idx])
                         v = self.critic(x)                                              # (c,) fp32
                     L_value = clipped_value_loss(v, old_values[idx], target[idx], a.ppo.value_clip, a.ppo.huber_delta)
                     diag.add("value_loss", L_value.detach())

@@ -70,8 +70,8 @@ class HCTGoal(HAPPO):
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
-            t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None, t: int | None = None,
+            privileged: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The env's next actions (E, N) int64 by N rounds of goal choices, the log-prob of each agent's
         choice (E, N) and the team value (E, N); obs (E, N, S, S) and time_frac (E,) feed the critic, t is
         the rollout slot the rounds are recorded in."""
@@ -91,7 +91,7 @@ class HCTGoal(HAPPO):
             return choice
 
         actions = self.rounds.decide(self.env, self._all, choose)
-        return actions.long(), self.logp[t].clone(), self.values_of(obs, time_frac)
+        return actions.long(), self.logp[t].clone(), self.values_of(obs, time_frac, privileged)
 
     # ------------------------------------------------------------------ update
     def diagnostics(self) -> Diagnostics:
@@ -112,7 +112,7 @@ class HCTGoal(HAPPO):
             self.imitate_planner(diag)
         elif self.iteration >= self.cfg.algo.goal.critic_warmup_iterations:
             self.update_goal_actors(x["adv"], diag)                                 # 3.
-        self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag)  # 4.
+        self.update_critic(x["obs"], x["time_frac"], x["critic_old"], x["returns"], diag, privileged=x["privileged"])  # 4.
         self.iteration += 1
         return diag.read()
 

@@ -190,8 +190,8 @@ class Imitate(HAPPO):
         return max(a.imitation.teacher_floor, 1.0 - self.iteration / a.imitation.teacher_decay)
 
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
-            t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None, t: int | None = None,
+            privileged: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """obs (E, N, S, S) -> the mixture's actions (E, N), the learner's log-prob of them, values (E, N);
         labels the state at rollout slot t."""
         if self.env is None:
@@ -206,7 +206,7 @@ class Imitate(HAPPO):
         use_teacher = (coin < self.beta()) & ~self.probe
         actions = torch.where(use_teacher, teacher, learner)                        # (E, N)
         logp = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-        return actions, logp, self.values_of(obs, time_frac)
+        return actions, logp, self.values_of(obs, time_frac, privileged)
 
     def observe(self, t: int, reward: torch.Tensor, done: torch.Tensor, info) -> None:
         """The trainer's per-step hook: count the probe environments' finished episodes (on the device)."""
@@ -276,7 +276,8 @@ class Imitate(HAPPO):
                     return L_imitation - a.entropy_coef * entropy
 
                 diag.add("grad_norm_actor", self._accumulated_step(opt, actor, oi.shape[0], loss_of))
-        self.update_critic(obs, x["time_frac"], x["critic_old"], x["returns"], diag, epochs=a.imitation.value_epochs)
+        self.update_critic(obs, x["time_frac"], x["critic_old"], x["returns"], diag, epochs=a.imitation.value_epochs,
+                           privileged=x["privileged"])
         n, succ, found = self.probe_stats.sum(0).unbind()
         diag.add("beta", self.beta())
         diag.add("probe_episodes", n)

@@ -106,6 +106,9 @@ class MASAC:
         self.cfg, self.device, self.gen = cfg, device, generator
         self.num_agents = N = cfg.env.num_agents
         self.shared_actor = bool(a.share_actor)
+        if a.critic_privileged:
+            raise ValueError("algo.critic_privileged: true is for the PPO family's team critic; masac's Q critics "
+                             "read the agents' maps (set algo.critic_privileged: false)")
         self.actors = nn.ModuleList(Actor.from_config(cfg) for _ in range(1 if self.shared_actor else N)).to(device)
         self.q1, self.q2 = QCritic(cfg).to(device), QCritic(cfg).to(device)
         self.q1_targ, self.q2_targ = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
@@ -138,8 +141,8 @@ class MASAC:
         return torch.stack([self.actors[i](obs[:, i]) for i in range(N)], 1)
 
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None,
-            t: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def act(self, obs: torch.Tensor, time_frac: torch.Tensor | None = None, t: int | None = None,
+            privileged: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """obs (E, N, S, S) -> actions (E, N), log-probs (E, N), zeros (E, N) (no state values)."""
         logp_all = F.log_softmax(self._logits(obs), -1)                                  # (E, N, 4)
         E, N = logp_all.shape[:2]

@@ -24,10 +24,13 @@ class Rollout:
     next_obs: torch.Tensor   # (E, N, S, S) float32     o_T, the observation after the rollout
     time_frac: torch.Tensor  # (T, E) float32           step / step limit of the episode at o_t (the team critic's time input)
     next_time_frac: torch.Tensor  # (E,) float32        the same at o_T
+    privileged: torch.Tensor      # (T, E, P, S, S) uint8 env.privileged_state at o_t (P = 0 unless algo.critic_privileged)
+    next_privileged: torch.Tensor  # (E, P, S, S) uint8  the same at o_T
 
     @classmethod
-    def allocate(cls, steps: int, num_envs: int, num_agents: int, map_size: int, device) -> "Rollout":
-        T, E, N, S = steps, num_envs, num_agents, map_size
+    def allocate(cls, steps: int, num_envs: int, num_agents: int, map_size: int, device,
+                 privileged_planes: int = 0) -> "Rollout":
+        T, E, N, S, P = steps, num_envs, num_agents, map_size, privileged_planes
         f32 = dict(dtype=torch.float32, device=device)
         return cls(obs=torch.zeros((T, E, N, S, S), **f32),
                    actions=torch.zeros((T, E, N), dtype=torch.int64, device=device),
@@ -39,7 +42,9 @@ class Rollout:
                    final_obs=torch.zeros((T, E, N, S, S), **f32),
                    next_obs=torch.zeros((E, N, S, S), **f32),
                    time_frac=torch.zeros((T, E), **f32),
-                   next_time_frac=torch.zeros(E, **f32))
+                   next_time_frac=torch.zeros(E, **f32),
+                   privileged=torch.zeros((T, E, P, S, S), dtype=torch.uint8, device=device),
+                   next_privileged=torch.zeros((E, P, S, S), dtype=torch.uint8, device=device))
 
     @property
     def shape(self) -> tuple[int, int, int]:
