@@ -34,8 +34,8 @@ def log_prior(cand: torch.Tensor, feats: torch.Tensor) -> None:
     """feats[..., F_PRIOR]: the kernel's utility ratio (0, 1] becomes its logarithm, 0 in the empty slots.
     The logarithm is torch's so that every Taichi backend gives the same features: SPIR-V's is
     implementation-defined in its last bits (docs/gpu.md)."""
-    prior = feats[..., gc.F_PRIOR]
-    prior.copy_(torch.where(cand >= 0, torch.log(prior).clamp(max=0.0), torch.zeros_like(prior)))
+    prior = feats[..., gc.F_PRIOR]                              # a view: changed in place, nothing allocated
+    prior.log_().clamp_(max=0.0).masked_fill_(cand < 0, 0.0)
 
 
 class GoalRounds:
