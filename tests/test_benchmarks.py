@@ -112,3 +112,34 @@ def test_closed_loop_table_pairs_the_loop_with_the_grid_on_the_same_maps():
     assert rows[1]["maps"] == 0 and "loop_SR" not in rows[1]
     md = table.markdown(rows)
     assert "| beta | 2 | `hct` | 2 | 50 | 50 | 170.0 | 175.0 |" in md and "| alpha | 2 | `hct` | 0 | - |" in md
+
+
+def test_critic_information_pairs_the_two_critics_and_refuses_other_rollouts(tmp_path, capsys):
+    import json
+
+    import yaml
+    info = _load("critic_information")
+
+    def run(name, privileged, ev, lengths):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.yaml").write_text(yaml.safe_dump({"algo": {"critic_privileged": privileged}}))
+        rows = ["iteration,env_steps,mean_length,explained_variance"]
+        rows += [f"{i + 1},{(i + 1) * 10},{n},{e}" for i, (e, n) in enumerate(zip(ev, lengths))]
+        (folder / "metrics.csv").write_text("\n".join(rows) + "\n")
+        return folder
+
+    plain = run("plain", False, [0.2, 0.4, 0.5, 0.6], [100, 110, 90, 95])
+    priv = run("priv", True, [0.1, 0.5, 0.8, 0.9], [100, 110, 90, 95])
+    out = tmp_path / "info.json"
+    assert info.main([str(plain), str(priv), "--block", "2", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["iterations"] == 4 and data["env_steps"] == 40
+    assert [b["iterations"] for b in data["blocks"]] == [[1, 2], [3, 4]]
+    assert abs(data["blocks"][1]["paired_difference"] - 0.3) < 1e-9
+    assert abs(data["blocks"][0]["explained_variance_plain"] - 0.3) < 1e-9
+    other = run("other", True, [0.1, 0.5, 0.8, 0.9], [100, 111, 90, 95])
+    with pytest.raises(SystemExit, match="episodes differ"):
+        info.main([str(plain), str(other), "--out", str(out)])
+    with pytest.raises(SystemExit, match="must have algo.critic_privileged"):
+        info.main([str(priv), str(plain), "--out", str(out)])
