@@ -57,13 +57,6 @@ def test_paired_difference_reads_old_and_new_rows_and_refuses_other_episodes(tmp
         paired.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--row-b", "1"])
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _metrics(path, E, iterations=None):
     import csv
     cols = ("iteration", "env_steps", "wall_s", "E", "window_R", "success_rate", "mean_found", "mean_length")
@@ -143,3 +136,40 @@ def test_critic_information_pairs_the_two_critics_and_refuses_other_rollouts(tmp
         info.main([str(plain), str(other), "--out", str(out)])
     with pytest.raises(SystemExit, match="must have algo.critic_privileged"):
         info.main([str(priv), str(plain), "--out", str(out)])
+
+
+def test_goal_disagreement_counts_the_rounds_that_leave_the_planner(tmp_path):
+    """An untrained goal policy (its correction at zero) never leaves belief's goal, before the spawn or
+    after it; one whose head is randomised does, and then picks goals the planner ranks lower (prior feature
+    below 0)."""
+    import json
+
+    import torch
+
+    from conftest import make_cfg
+    from hmasar_ti.checkpoint import export_model, load_checkpoint
+    from hmasar_ti.trainer import Trainer
+    disagreement = _load("goal_disagreement")
+    cfg = make_cfg("algo.name=hct_goal", "env.scenario=beta", "train.num_envs=2", "algo.rollout_steps=4",
+                   "train.total_steps=8", "train.progress=false", "curriculum.enabled=false",
+                   "maps.source=generated:2:0", "env.max_steps=20")
+    Trainer(cfg, tmp_path / "run").run()                                  # one iteration: the critic's warm-up
+    zero = tmp_path / "zero.pt"
+    export_model(load_checkpoint(tmp_path / "run" / "last.pt"), zero)
+    model = torch.load(zero, weights_only=False)
+    torch.manual_seed(0)
+    for actor in model["policy"]["actors"]:
+        actor["head.weight"].normal_(std=3.0)
+    moved = tmp_path / "moved.pt"
+    torch.save(model, moved)
+    out = tmp_path / "gd.json"
+    args = ["--maps", "generated:4:1", "--episodes", "4", "--out", str(out)]
+    assert disagreement.main([str(zero), str(moved)] + args) == 0
+    data = json.loads(out.read_text())
+    untrained, randomised = data["results"]
+    assert untrained["mean_steps"] == data["belief"]["mean_steps"]                 # the planner, step for step
+    assert all(p["changed"] == 0 for p in untrained["phases"]) and untrained["phases"][1]["rounds"] > 0
+    changed = [p for p in randomised["phases"] if p["changed"]]
+    assert changed and all(p["mean_prior_when_changed"] < 0 for p in changed), randomised
+    with pytest.raises(SystemExit, match="holds 4 maps"):
+        disagreement.main([str(zero), "--maps", "generated:4:1", "--episodes", "5", "--out", str(out)])

@@ -136,6 +136,9 @@ class GoalPolicy(Policy):
         self.num_agents = int(num_agents)
         self.name = name
         self.source = source
+        # observe(env, round, round_agent, cand, feats, choice), called after every round's choice: a read-only
+        # tap for diagnostics (benchmarks/goal_disagreement.py); None in evaluation
+        self.observe = None
 
     def reset(self, env) -> None:
         super().reset(env)
@@ -155,7 +158,10 @@ class GoalPolicy(Policy):
         self._check(env)
 
         def choose(r, round_agent, cand, feats):
-            return round_logits(self.actors, round_agent, cand, feats).argmax(-1)
+            choice = round_logits(self.actors, round_agent, cand, feats).argmax(-1)
+            if self.observe is not None:
+                self.observe(env, r, round_agent, cand, feats, choice)
+            return choice
 
         with torch.no_grad():
             self.actions.copy_(self.rounds.decide(env, self.active(env), choose))
