@@ -5,16 +5,17 @@ in which the arg-max picks another slot is how far training has moved the policy
 prior feature of the goals it picks instead (ln(utility / utility of slot 0)) says how far down the planner's
 ranking it reaches. Counted over the rounds in which the round agent has at least two candidates, split by
 whether the targets exist yet (beta's spawn; alpha's targets exist from the start), beside the mean episode
-length of the policy and of `belief` on the same episodes. The episodes are played
-by the policy itself, on maps of the training file the project holds out for such choices (5100-5199 by
-default), never on the validation maps.
+length of the policy and of `belief` on the same episodes. The episodes are played by the policy itself
+on maps of the training file (5100-5199 by default, where the planner's parameters were chosen; the goal
+runs train on maps 0-5412, these among them, with other draws), never on the validation maps.
 
-run: python benchmarks/goal_disagreement.py runs/<run>/last.pt [more checkpoints ...] --scenario beta \\
+run: python benchmarks/goal_disagreement.py runs/<run>/last.pt [more checkpoints ...] --scenario beta --seeds 4 \\
          --out benchmarks/results/goal_disagreement_beta.json
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -67,19 +68,30 @@ class Tally:
         return rows
 
 
-def measure(cfg, maps, checkpoint: str) -> dict:
+def play(cfg, maps, policy, name: str, seeds: int) -> tuple[list[int], list[bool]]:
+    """Every episode once per seed (eval.seed 0 .. seeds - 1), seed by seed: the steps and successes."""
+    steps, success = [], []
+    for k in range(seeds):
+        run = copy.deepcopy(cfg)
+        run.eval["seed"] = k
+        result = run_episodes(run, maps, policy, name)
+        steps += result.steps.tolist()
+        success += result.success.tolist()
+    return steps, success
+
+
+def measure(cfg, maps, checkpoint: str, seeds: int) -> dict:
     policy = make_policy("hct_goal", cfg, checkpoint, hybrid=False)
     if not isinstance(policy, GoalPolicy):
         raise SystemExit(f"{checkpoint}: not a goal-level checkpoint (expected one trained by hct_goal)")
     tally = Tally(policy.active)
     policy.observe = tally
     t0 = time.perf_counter()
-    result = run_episodes(cfg, maps, policy, "hct_goal")
+    steps, success = play(cfg, maps, policy, "hct_goal", seeds)
     return {"checkpoint": checkpoint, "iteration": (policy.meta or {}).get("iteration"),
-            "episodes": result.episodes, "mean_steps": float(result.steps.mean()),
-            "success_rate": float(result.success.mean()), "phases": tally.read(),
-            "episode_steps": result.steps.tolist(),
-            "wall_s": time.perf_counter() - t0}
+            "episodes": len(steps), "mean_steps": sum(steps) / len(steps),
+            "success_rate": sum(success) / len(success), "phases": tally.read(),
+            "episode_steps": steps, "wall_s": time.perf_counter() - t0}
 
 
 def main(argv=None) -> int:
@@ -89,7 +101,8 @@ def main(argv=None) -> int:
     ap.add_argument("--agents", type=int, default=2)
     ap.add_argument("--maps", default="../shared/maps/dungeon_train.npz:5100:5200",
                     help="map source (default: maps 5100-5199 of the training file)")
-    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--episodes", type=int, default=100, help="maps played, episode i on map i")
+    ap.add_argument("--seeds", type=int, default=1, help="play every map this many times (eval.seed 0, 1, ...)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     cfg = load_config(CONFIG_DIR / "eval.yaml", [f"eval.episodes={args.episodes}", "eval.seed=0"])
@@ -100,19 +113,23 @@ def main(argv=None) -> int:
         raise SystemExit(f"--maps {args.maps!r}: {exc}")
     if len(maps) < args.episodes:
         raise SystemExit(f"--maps {args.maps!r} holds {len(maps)} maps; --episodes {args.episodes} needs as many")
-    planner = run_episodes(cfg, maps, make_policy("belief", cfg, None, hybrid=False), "belief")
-    reference = {"policy": "belief", "episodes": planner.episodes, "mean_steps": float(planner.steps.mean()),
-                 "success_rate": float(planner.success.mean()), "episode_steps": planner.steps.tolist()}
-    print(f"belief: {planner.episodes} episodes, mean steps {reference['mean_steps']:.2f}")
+    if args.seeds < 1:
+        raise SystemExit(f"--seeds {args.seeds}: expected 1 or more")
+    belief_steps, belief_success = play(cfg, maps, make_policy("belief", cfg, None, hybrid=False), "belief",
+                                        args.seeds)
+    reference = {"policy": "belief", "episodes": len(belief_steps), "mean_steps": sum(belief_steps) / len(belief_steps),
+                 "success_rate": sum(belief_success) / len(belief_success), "episode_steps": belief_steps}
+    maps_of = [i % args.episodes for i in range(len(belief_steps))]      # seed-major: the map of every episode
+    print(f"belief: {reference['episodes']} episodes, mean steps {reference['mean_steps']:.2f}")
     rows = []
     for ck in args.checkpoints:
         try:
-            rows.append(measure(cfg, maps, ck))
+            rows.append(measure(cfg, maps, ck, args.seeds))
         except PolicyError as exc:
             raise SystemExit(str(exc))
         r = rows[-1]
-        # one seed per map: episode i is map i, so the maps are the clusters of the interval
-        d, lo, hi = paired_difference(r["episode_steps"], planner.steps.tolist(), list(range(planner.episodes)))
+        # the same episodes pair up (docs/rules.md §World); the maps are the clusters of the interval
+        d, lo, hi = paired_difference(r["episode_steps"], belief_steps, maps_of)
         r["steps_minus_belief"] = {"mean": d, "lo": lo, "hi": hi}
         print(f"{ck} (iteration {r['iteration']}): {r['episodes']} episodes, mean steps {r['mean_steps']:.2f}, "
               f"minus belief's {d:+.2f} [{lo:+.2f}, {hi:+.2f}]")
@@ -121,6 +138,7 @@ def main(argv=None) -> int:
             print(f"  {p['phase']}: {p['rounds']} rounds, another goal than belief's in {share}")
     atomic_write_text(args.out, json.dumps({"argv": sys.argv[1:] if argv is None else list(argv),
                                             "scenario": args.scenario, "agents": args.agents, "maps": args.maps,
+                                            "seeds": args.seeds,
                                             "belief": reference, "results": rows}, indent=1))
     return 0
 

@@ -163,11 +163,12 @@ def test_goal_disagreement_counts_the_rounds_that_leave_the_planner(tmp_path):
     moved = tmp_path / "moved.pt"
     torch.save(model, moved)
     out = tmp_path / "gd.json"
-    args = ["--maps", "generated:4:1", "--episodes", "4", "--out", str(out)]
+    args = ["--maps", "generated:4:1", "--episodes", "4", "--seeds", "2", "--out", str(out)]
     assert disagreement.main([str(zero), str(moved)] + args) == 0
     data = json.loads(out.read_text())
     untrained, randomised = data["results"]
-    assert untrained["mean_steps"] == data["belief"]["mean_steps"]                 # the planner, step for step
+    assert untrained["episode_steps"] == data["belief"]["episode_steps"]           # the planner, step for step
+    assert untrained["episodes"] == 8 and untrained["steps_minus_belief"]["mean"] == 0.0
     assert all(p["changed"] == 0 for p in untrained["phases"]) and untrained["phases"][1]["rounds"] > 0
     changed = [p for p in randomised["phases"] if p["changed"]]
     assert changed and all(p["mean_prior_when_changed"] < 0 for p in changed), randomised
