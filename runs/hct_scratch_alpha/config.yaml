@@ -42,6 +42,7 @@ algo:
   minibatch_size: 0
   micro_batch: 512
   critic_input: team
+  critic_privileged: false
   batched_act: auto
   share_actor: false
   rollout_steps: 32
