@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from hmasar_ti.atomic import atomic_write_text  # noqa: E402
 from hmasar_ti.config import CONFIG_DIR, load_config  # noqa: E402
-from hmasar_ti.evaluation import run_config, run_episodes  # noqa: E402
+from hmasar_ti.evaluation import merge_seeds, run_config, run_episodes  # noqa: E402
 from hmasar_ti.intervals import paired_difference  # noqa: E402
 from hmasar_ti.kernels.goal_candidates import F_PRIOR  # noqa: E402
 from hmasar_ti.maps import MapError, load_maps  # noqa: E402
@@ -68,16 +68,14 @@ class Tally:
         return rows
 
 
-def play(cfg, maps, policy, name: str, seeds: int) -> tuple[list[int], list[bool]]:
-    """Every episode once per seed (eval.seed 0 .. seeds - 1), seed by seed: the steps and successes."""
-    steps, success = [], []
+def play(cfg, maps, policy, name: str, seeds: int):
+    """Every episode once per seed (eval.seed, eval.seed + 1, ...): one RunResult over them, seed after seed."""
+    runs = []
     for k in range(seeds):
         run = copy.deepcopy(cfg)
-        run.eval["seed"] = k
-        result = run_episodes(run, maps, policy, name)
-        steps += result.steps.tolist()
-        success += result.success.tolist()
-    return steps, success
+        run.eval["seed"] = int(cfg.eval.seed) + k
+        runs.append(run_episodes(run, maps, policy, name))
+    return merge_seeds(runs[0], runs[1:])
 
 
 def measure(cfg, maps, checkpoint: str, seeds: int) -> dict:
@@ -87,11 +85,11 @@ def measure(cfg, maps, checkpoint: str, seeds: int) -> dict:
     tally = Tally(policy.active)
     policy.observe = tally
     t0 = time.perf_counter()
-    steps, success = play(cfg, maps, policy, "hct_goal", seeds)
+    res = play(cfg, maps, policy, "hct_goal", seeds)
     return {"checkpoint": checkpoint, "iteration": (policy.meta or {}).get("iteration"),
-            "episodes": len(steps), "mean_steps": sum(steps) / len(steps),
-            "success_rate": sum(success) / len(success), "phases": tally.read(),
-            "episode_steps": steps, "wall_s": time.perf_counter() - t0}
+            "episodes": res.episodes, "mean_steps": float(res.steps.mean()),
+            "success_rate": float(res.success.mean()), "phases": tally.read(),
+            "episode_steps": res.steps.tolist(), "wall_s": time.perf_counter() - t0}
 
 
 def main(argv=None) -> int:
@@ -115,11 +113,10 @@ def main(argv=None) -> int:
         raise SystemExit(f"--maps {args.maps!r} holds {len(maps)} maps; --episodes {args.episodes} needs as many")
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: expected 1 or more")
-    belief_steps, belief_success = play(cfg, maps, make_policy("belief", cfg, None, hybrid=False), "belief",
-                                        args.seeds)
-    reference = {"policy": "belief", "episodes": len(belief_steps), "mean_steps": sum(belief_steps) / len(belief_steps),
-                 "success_rate": sum(belief_success) / len(belief_success), "episode_steps": belief_steps}
-    maps_of = [i % args.episodes for i in range(len(belief_steps))]      # seed-major: the map of every episode
+    planner = play(cfg, maps, make_policy("belief", cfg, None, hybrid=False), "belief", args.seeds)
+    belief_steps = planner.steps.tolist()
+    reference = {"policy": "belief", "episodes": planner.episodes, "mean_steps": float(planner.steps.mean()),
+                 "success_rate": float(planner.success.mean()), "episode_steps": belief_steps}
     print(f"belief: {reference['episodes']} episodes, mean steps {reference['mean_steps']:.2f}")
     rows = []
     for ck in args.checkpoints:
@@ -129,7 +126,7 @@ def main(argv=None) -> int:
             raise SystemExit(str(exc))
         r = rows[-1]
         # the same episodes pair up (docs/rules.md §World); the maps are the clusters of the interval
-        d, lo, hi = paired_difference(r["episode_steps"], belief_steps, maps_of)
+        d, lo, hi = paired_difference(r["episode_steps"], belief_steps, planner.map_of_episode())
         r["steps_minus_belief"] = {"mean": d, "lo": lo, "hi": hi}
         print(f"{ck} (iteration {r['iteration']}): {r['episodes']} episodes, mean steps {r['mean_steps']:.2f}, "
               f"minus belief's {d:+.2f} [{lo:+.2f}, {hi:+.2f}]")
