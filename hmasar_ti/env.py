@@ -35,6 +35,17 @@ from .runtime import BoundLaunch, init_taichi, running_arch
 INDEX_LIMIT = 2 ** 31   # flat cell indices over (E, N, H, W) are int32 in the kernels
 MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int32)  # action -> (d_row, d_col)
 
+# tensors fixed by the map set and config: not part of the state
+CONSTANT_TENSORS = frozenset({"maps", "map_start", "free_count", "radius_choices", "all_envs"})
+# scratch the next step overwrites before it reads it (the BFS work arrays; final_obs is read only where an
+# episode ended in that step) and the observation, a function of the rest that `rebuild_observation` rebuilds;
+# the packs whose rows are state under their own names (_flags holds done, _ep_stats the _ep_* rows) and the
+# fused step's scratch as well. What is left is the state a resume saves and `copy_rows` copies.
+SCRATCH_TENSORS = frozenset({"bfs_dist", "bfs_queue", "final_obs", "obs", "_flags", "_success", "_truncated",
+                             "_ep_stats", "_repeat_dist", "_value_table", "_actions"})
+# state tensors without a row per environment
+UNBATCHED_STATE = frozenset({"disc", "next_episode"})
+
 
 class EnvError(ValueError):
     """The map set, actions or arguments given to SearchEnv are not usable."""
@@ -234,6 +245,34 @@ class SearchEnv:
             "episode": self.episode,
         }
         return {k: v.detach().cpu().numpy().copy() for k, v in out.items()}
+
+    def state_tensors(self) -> dict[str, torch.Tensor]:
+        """The env's own state tensors by name (not copies): everything a step reads that is not fixed by
+        the map set and config, nor scratch the step overwrites first."""
+        return {k: v for k, v in vars(self).items()
+                if isinstance(v, torch.Tensor) and k not in CONSTANT_TENSORS | SCRATCH_TENSORS}
+
+    def copy_rows(self, src: "SearchEnv", rows: torch.Tensor) -> torch.Tensor:
+        """Environment e of this env takes the state of environment rows[e] of `src` (same config and map
+        set), then its observation is rebuilt: branches of one state that step on from there. The targets'
+        walks and every other draw are functions of (seed, episode, step, entity), so branches with equal
+        seeds meet the same draws and differ only by what their agents do. rows: (E,) integers."""
+        rows = torch.as_tensor(rows, device=self.device).long()
+        if rows.shape != (self.num_envs,):
+            raise EnvError(f"copy_rows: rows has shape {tuple(rows.shape)}; expected ({self.num_envs},), "
+                           "one source row per environment")
+        if len(rows) and (int(rows.min()) < 0 or int(rows.max()) >= src.num_envs):
+            raise EnvError(f"copy_rows: rows must lie in 0..{src.num_envs - 1}, the source's environments")
+        if (src.cfg.env != self.cfg.env or src.seed != self.seed or src.num_maps != self.num_maps
+                or not torch.equal(src.maps, self.maps)):
+            raise EnvError("copy_rows: the source env has another env config, seed or map set")
+        mine = self.state_tensors()
+        for k, v in src.state_tensors().items():
+            mine[k].copy_(v if k in UNBATCHED_STATE else v[rows])
+        self.set_step_limits(src.limit_lo, src.limit_hi)
+        self._started = src._started
+        self._build_obs()
+        return self.obs
 
     # ------------------------------------------------------------------ internals
     def _check_actions(self, actions) -> torch.Tensor:

@@ -43,15 +43,6 @@ from .network import PRIVILEGED_PLANES
 from .precision import describe_precision, device_name, tune_host_allocator
 from .run_folder import RunFolder
 
-# env tensors that are fixed by the map set and config (not saved in a checkpoint)
-_ENV_CONSTANTS = {"maps", "map_start", "free_count", "radius_choices", "all_envs"}
-# scratch the next step overwrites before it reads it (the BFS work arrays; final_obs is read only where an
-# episode ended in that step) and the observation, a function of the rest that a resume rebuilds: kept out
-# of resume states, which are then small enough to commit; the packs whose rows are saved under their own
-# names (_flags holds done, _ep_stats the _ep_* rows) and the fused step's scratch are left out as well
-_ENV_SCRATCH = {"bfs_dist", "bfs_queue", "final_obs", "obs",
-                "_flags", "_success", "_truncated", "_ep_stats", "_repeat_dist", "_value_table", "_actions"}
-
 METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo", "t_hi", "episodes",
                  "mean_reward", "best_reward", "stale", "success_rate", "mean_found", "mean_length",
                  "collisions", "rollout_s", "update_s", "policy_loss", "value_loss", "entropy", "approx_kl",
@@ -60,8 +51,7 @@ METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "steps_per_s", "E", "t_lo",
 
 def env_state(env: SearchEnv) -> dict:
     """Every state tensor of the env (copies), plus its step-limit range and episode counter."""
-    tensors = {k: v.detach().clone() for k, v in vars(env).items()
-               if isinstance(v, torch.Tensor) and k not in _ENV_CONSTANTS | _ENV_SCRATCH}
+    tensors = {k: v.detach().clone() for k, v in env.state_tensors().items()}
     return {"tensors": tensors, "limit_lo": env.limit_lo, "limit_hi": env.limit_hi, "started": env._started}
 
 

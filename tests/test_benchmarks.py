@@ -174,3 +174,38 @@ def test_goal_disagreement_counts_the_rounds_that_leave_the_planner(tmp_path):
     assert changed and all(p["mean_prior_when_changed"] < 0 for p in changed), randomised
     with pytest.raises(SystemExit, match="holds 4 maps"):
         disagreement.main([str(zero), "--maps", "generated:4:1", "--episodes", "5", "--out", str(out)])
+
+
+def test_goal_counterfactual_branches_replay_belief_and_differ_by_one_decision(tmp_path):
+    """Slot 0's branch of every state is `belief`'s own episode, step for step (the copies meet the same
+    target walks); other slots' branches change the episode somewhere; a bad --branch-steps is refused."""
+    import json
+
+    import numpy as np
+
+    from hmasar_ti.config import CONFIG_DIR, load_config
+    from hmasar_ti.evaluation import run_config, run_episodes
+    from hmasar_ti.maps import load_maps
+    from hmasar_ti.policies import make_policy
+    counterfactual = _load("goal_counterfactual")
+    cfg = run_config(load_config(CONFIG_DIR / "eval.yaml", ["eval.episodes=6", "eval.seed=0"]),
+                     "beta", 2)
+    maps = load_maps("generated:6:3", 60)
+    belief = run_episodes(cfg, maps, make_policy("belief", cfg, None, hybrid=False), "belief")
+    data = counterfactual.collect(cfg, maps, 6, [3, 30], seed=0)
+    assert [d["step"] for d in data] == [3, 30]
+    for d in data:
+        np.testing.assert_array_equal(d["length"][:, 0], belief.steps[d["map"]])
+        assert d["valid"][:, 0].all()
+        assert (d["length"] == d["length"][:, :1])[~d["valid"]].all()          # an empty slot plays slot 0
+    assert any((d["length"][:, 1:] != d["length"][:, :1]).any() for d in data)
+    out = tmp_path / "cf.json"
+    assert counterfactual.main(["--maps", "generated:6:3", "--episodes", "6", "--branch-steps", "3,30",
+                                "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["decisions"] == sum(int(d["valid"][:, 1].sum()) for d in data)
+    for p in result["phases"]:
+        assert p["hindsight_best_mean"] <= 0 and 0 <= p["share_where_some_slot_beats_slot_0"] <= 1
+    with pytest.raises(SystemExit, match="--branch-steps"):
+        counterfactual.main(["--maps", "generated:6:3", "--episodes", "6", "--branch-steps", "300",
+                             "--out", str(out)])

@@ -62,3 +62,19 @@ def test_int32_index_limit_is_refused_with_the_largest_that_fits():
     # 2 agents x 3600 cells: 2^31 / 7200 = 298,261.3 -> 298,261 environments fit, 298,262 do not
     with pytest.raises(EnvError, match=r"int32 index limit of 2\^31 = 2,147,483,648; .* at most 298,261 environments"):
         SearchEnv(cfg, maps, 298_262, device="cpu")
+
+
+def test_copied_rows_are_checked():
+    cfg = make_cfg("env.map_size=12", "env.num_agents=2")
+    maps = random_maps(2, 12, seed=0)
+    src = SearchEnv(cfg, maps, 3, seed=1)
+    src.reset()
+    dst = SearchEnv(cfg, maps, 2, seed=1)
+    with pytest.raises(EnvError, match=r"rows has shape \(3,\); expected \(2,\)"):
+        dst.copy_rows(src, torch.tensor([0, 1, 2]))
+    with pytest.raises(EnvError, match=r"rows must lie in 0\.\.2"):
+        dst.copy_rows(src, torch.tensor([0, 3]))
+    with pytest.raises(EnvError, match="another env config, seed or map set"):
+        SearchEnv(cfg, maps, 2, seed=2).copy_rows(src, torch.tensor([0, 1]))
+    with pytest.raises(EnvError, match="another env config, seed or map set"):
+        SearchEnv(cfg, random_maps(2, 12, seed=5), 2, seed=1).copy_rows(src, torch.tensor([0, 1]))

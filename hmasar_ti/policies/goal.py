@@ -59,15 +59,15 @@ class GoalRounds:
         self.feats = torch.zeros((E, C, gc.FEATURES), dtype=torch.float32, device=dev)
         self.actions = torch.zeros((E, N), **i32)
         p = cfg.planner
-        self.radius, self.offset = int(p.belief_radius), int(p.belief_offset)
         self.unknown_milli = round(p.belief_unknown_weight * 1000)
         self.explore_mass = round(p.belief_explore * belief_search.MASS_UNIT)
-        self.hysteresis_milli, self.rank_milli = round(p.belief_hysteresis * 1000), round(p.belief_rank_cost * 1000)
         self.avoid_agents = int(p.avoid_agents)
         self.separation = int(cfg.goal.separation)
         c = env.cfg.env
         self.stale_steps, self.max_steps, self.num_targets = int(c.stale_steps), int(c.max_steps), int(env.num_targets)
-        self.utility = (self.radius, self.offset, self.hysteresis_milli, self.rank_milli)
+        # belief's utility parameters in the kernels' integer units: radius, offset, hysteresis and rank cost in 1/1000
+        self.utility = (int(p.belief_radius), int(p.belief_offset), round(p.belief_hysteresis * 1000),
+                        round(p.belief_rank_cost * 1000))
         self.assignment = AssignmentRounds(env, belief_search.best_goal, self.utility, self.avoid_agents)
 
     def decide(self, env, active: torch.Tensor, choose: Choose) -> torch.Tensor:
@@ -108,6 +108,11 @@ class GoalRounds:
         self.tracker.belief.copy_(state["belief"])
         self.tracker.state.copy_(state["belief_state"])
         self.state.copy_(state["goal_state"])
+
+    def copy_rows(self, src: "GoalRounds", rows: torch.Tensor) -> None:
+        """Environment e takes the belief and goals of `src`'s environment rows[e] (with SearchEnv.copy_rows)."""
+        rows = torch.as_tensor(rows, device=self.state.device).long()
+        self.load_state_dict({k: v[rows] for k, v in src.state_dict().items()})
 
 
 def round_logits(actors, round_agent: torch.Tensor, cand: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
