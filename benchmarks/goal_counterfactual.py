@@ -117,6 +117,20 @@ def collect(cfg, maps, episodes: int, branch_steps: list[int], seed: int):
     return rows_out
 
 
+def read_data(path: Path) -> list[dict]:
+    """The list `collect` returned, from the npz that --data wrote."""
+    try:
+        z = np.load(path)
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"--from-data {str(path)!r}: {exc}")
+    fields = ("step", "map", "spawned", "length", "success", "valid", "feats")
+    n = sum(1 for k in z.files if k.startswith("length_"))
+    missing = [f"{k}_{i}" for i in range(n) for k in fields if f"{k}_{i}" not in z.files]
+    if not n or missing:
+        raise SystemExit(f"--from-data {str(path)!r}: not written by --data (missing {missing[:3] or 'length_0'})")
+    return [{k: (int(z[f"{k}_{i}"]) if k == "step" else z[f"{k}_{i}"]) for k in fields} for i in range(n)]
+
+
 def design(feats: np.ndarray) -> np.ndarray:
     """(..., C, F) -> (..., C, 2F + 1): each slot's features, their difference to slot 0's, and 1."""
     diff = feats - feats[..., :1, :]
@@ -159,7 +173,7 @@ def analyse(data: list[dict], lam: float) -> dict:
         d, lo, hi = paired_difference(realised[sel].tolist(), [0.0] * int(sel.sum()), maps[sel].tolist())
         out["phases"].append({
             "phase": name, "decisions": int(sel.sum()), "branch_steps": sorted(set(step[sel].tolist())),
-            "mean_advantage_of_other_slots": float(others.mean()),
+            "mean_advantage_of_other_slots": float(others.mean()), "sd_of_advantage": float(others.std()),
             "share_where_some_slot_beats_slot_0": float((best < 0).mean()),
             "hindsight_best_mean": float(np.minimum(best, 0).mean()),
             "predicted_policy": {"share_off_slot_0": float((picked[sel] != 0).mean()),
@@ -179,6 +193,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=1, help="repeat with env seeds 0, 1, ...")
     ap.add_argument("--ridge", type=float, default=10.0, help="the regression's ridge penalty")
     ap.add_argument("--data", type=Path, help="also write the branches' raw arrays here (npz)")
+    ap.add_argument("--from-data", type=Path, help="analyse the raw arrays a run wrote with --data instead of playing")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     try:
@@ -199,7 +214,9 @@ def main(argv=None) -> int:
         raise SystemExit(f"--maps {args.maps!r} holds {len(maps)} maps; --episodes {args.episodes} needs as many")
     t0 = time.perf_counter()
     data = []
-    for seed in range(args.seeds):
+    if args.from_data is not None:
+        data = read_data(args.from_data)
+    for seed in range(args.seeds if args.from_data is None else 0):
         data += collect(cfg, maps, args.episodes, steps, seed)
         print(f"seed {seed}: {sum(len(d['map']) for d in data)} branched states, {time.perf_counter() - t0:.0f} s")
     result = analyse(data, args.ridge)
@@ -215,7 +232,8 @@ def main(argv=None) -> int:
     atomic_write_text(args.out, json.dumps({
         "argv": sys.argv[1:] if argv is None else list(argv), "scenario": args.scenario, "agents": args.agents,
         "maps": args.maps, "episodes": args.episodes, "seeds": args.seeds, "branch_steps": steps,
-        "candidates": candidate_count(cfg), "wall_s": time.perf_counter() - t0, **result}, indent=1))
+        "candidates": candidate_count(cfg), "wall_s": time.perf_counter() - t0 if args.from_data is None else None,
+        **result}, indent=1))
     return 0
 
 

@@ -200,12 +200,21 @@ def test_goal_counterfactual_branches_replay_belief_and_differ_by_one_decision(t
         assert (d["length"] == d["length"][:, :1])[~d["valid"]].all()          # an empty slot plays slot 0
     assert any((d["length"][:, 1:] != d["length"][:, :1]).any() for d in data)
     out = tmp_path / "cf.json"
+    raw = tmp_path / "cf.npz"
     assert counterfactual.main(["--maps", "generated:6:3", "--episodes", "6", "--branch-steps", "3,30",
-                                "--out", str(out)]) == 0
+                                "--data", str(raw), "--out", str(out)]) == 0
     result = json.loads(out.read_text())
+    again = tmp_path / "again.json"
+    assert counterfactual.main(["--maps", "generated:6:3", "--episodes", "6", "--branch-steps", "3,30",
+                                "--from-data", str(raw), "--out", str(again)]) == 0
+    assert json.loads(again.read_text())["phases"] == result["phases"]              # the raw arrays hold it all
     assert result["decisions"] == sum(int(d["valid"][:, 1].sum()) for d in data)
     for p in result["phases"]:
         assert p["hindsight_best_mean"] <= 0 and 0 <= p["share_where_some_slot_beats_slot_0"] <= 1
     with pytest.raises(SystemExit, match="--branch-steps"):
         counterfactual.main(["--maps", "generated:6:3", "--episodes", "6", "--branch-steps", "300",
+                             "--out", str(out)])
+    np.savez(tmp_path / "other.npz", x=np.zeros(2))
+    with pytest.raises(SystemExit, match="not written by --data"):
+        counterfactual.main(["--maps", "generated:6:3", "--episodes", "6", "--from-data", str(tmp_path / "other.npz"),
                              "--out", str(out)])
