@@ -171,9 +171,18 @@ def analyse(data: list[dict], lam: float) -> dict:
         others = adv[sel][:, 1:][valid[sel][:, 1:]]
         best = np.where(valid[sel], adv[sel], np.inf).min(1)
         d, lo, hi = paired_difference(realised[sel].tolist(), [0.0] * int(sel.sum()), maps[sel].tolist())
+        per_slot = []
+        for c in range(1, adv.shape[1]):
+            has = sel & valid[:, c]
+            if has.sum() >= 2:
+                m, lo_c, hi_c = paired_difference(adv[has, c].tolist(), [0.0] * int(has.sum()), maps[has].tolist())
+                per_slot.append({"slot": c, "decisions": int(has.sum()), "mean_advantage": m, "lo": lo_c, "hi": hi_c})
         out["phases"].append({
             "phase": name, "decisions": int(sel.sum()), "branch_steps": sorted(set(step[sel].tolist())),
             "mean_advantage_of_other_slots": float(others.mean()), "sd_of_advantage": float(others.std()),
+            "share_of_branches_changed": float((others != 0).mean()),
+            "median_change_when_changed": float(np.median(np.abs(others[others != 0]))) if (others != 0).any() else 0.0,
+            "per_slot": per_slot,
             "share_where_some_slot_beats_slot_0": float((best < 0).mean()),
             "hindsight_best_mean": float(np.minimum(best, 0).mean()),
             "predicted_policy": {"share_off_slot_0": float((picked[sel] != 0).mean()),
