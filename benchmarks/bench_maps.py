@@ -12,3 +12,16 @@ SHARED_TRAIN = ROOT.parent / "shared" / "maps" / "dungeon_train.npz"
 def training_maps(rows: str = "", fallback: str = "generated:512:0") -> str:
     """`../shared/maps/dungeon_train.npz` (with `rows` such as ':0:5413' appended) if it exists, else `fallback`."""
     return f"{SHARED_TRAIN}{rows}" if SHARED_TRAIN.is_file() else fallback
+
+
+def load_episode_maps(source: str, map_size: int, episodes: int):
+    """The map set `source` of a benchmark that plays episode i on map i (`--maps`, `--episodes`): a clear
+    SystemExit naming the option where it cannot be read or holds fewer maps than episodes."""
+    from hmasar_ti.maps import MapError, load_maps
+    try:
+        maps = load_maps(source, int(map_size))
+    except MapError as exc:
+        raise SystemExit(f"--maps {source!r}: {exc}")
+    if len(maps) < episodes:
+        raise SystemExit(f"--maps {source!r} holds {len(maps)} maps; --episodes {episodes} needs as many")
+    return maps

@@ -37,13 +37,14 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from bench_maps import load_episode_maps  # noqa: E402
 from hmasar_ti.atomic import atomic_write_text  # noqa: E402
 from hmasar_ti.config import CONFIG_DIR, load_config  # noqa: E402
 from hmasar_ti.env import SearchEnv  # noqa: E402
 from hmasar_ti.evaluation import run_config  # noqa: E402
 from hmasar_ti.intervals import paired_difference  # noqa: E402
-from hmasar_ti.maps import MapError, load_maps  # noqa: E402
 from hmasar_ti.policies.goal import GoalRounds, candidate_count  # noqa: E402
 
 PHASES = ("before the targets exist", "with targets")
@@ -59,9 +60,10 @@ def branch(cfg, maps, src: SearchEnv, src_rounds: GoalRounds, rows: torch.Tensor
     the episode's length and success and the first step's round-0 candidates and features."""
     B = len(rows)
     env = SearchEnv(cfg, maps, B * C, seed=src.seed, device=cfg.device, keep_final_obs=False)
-    env.copy_rows(src, rows.repeat_interleave(C))
+    source_row = rows.repeat_interleave(C)                                     # (B*C,)
+    env.copy_rows(src, source_row)
     rounds = GoalRounds(env, cfg)
-    rounds.copy_rows(src_rounds, rows.repeat_interleave(C))
+    rounds.copy_rows(src_rounds, source_row)
     dev = env.device
     slot = torch.arange(C, device=dev).repeat(B)                               # (B*C,) the branch's slot
     episode = env.episode.clone()
@@ -215,12 +217,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"--branch-steps {args.branch_steps!r}: expected steps in 0..{int(cfg.env.max_steps) - 1}")
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: expected 1 or more")
-    try:
-        maps = load_maps(args.maps, int(cfg.env.map_size))
-    except MapError as exc:
-        raise SystemExit(f"--maps {args.maps!r}: {exc}")
-    if len(maps) < args.episodes:
-        raise SystemExit(f"--maps {args.maps!r} holds {len(maps)} maps; --episodes {args.episodes} needs as many")
+    maps = load_episode_maps(args.maps, cfg.env.map_size, args.episodes)
     t0 = time.perf_counter()
     data = []
     if args.from_data is not None:

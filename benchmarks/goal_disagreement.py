@@ -25,13 +25,14 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from bench_maps import load_episode_maps  # noqa: E402
 from hmasar_ti.atomic import atomic_write_text  # noqa: E402
 from hmasar_ti.config import CONFIG_DIR, load_config  # noqa: E402
 from hmasar_ti.evaluation import merge_seeds, run_config, run_episodes  # noqa: E402
 from hmasar_ti.intervals import paired_difference  # noqa: E402
 from hmasar_ti.kernels.goal_candidates import F_PRIOR  # noqa: E402
-from hmasar_ti.maps import MapError, load_maps  # noqa: E402
 from hmasar_ti.policies import PolicyError, make_policy  # noqa: E402
 from hmasar_ti.policies.goal import GoalPolicy  # noqa: E402
 
@@ -105,12 +106,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cfg = load_config(CONFIG_DIR / "eval.yaml", [f"eval.episodes={args.episodes}", "eval.seed=0"])
     cfg = run_config(cfg, args.scenario, args.agents)
-    try:
-        maps = load_maps(args.maps, int(cfg.env.map_size))
-    except MapError as exc:
-        raise SystemExit(f"--maps {args.maps!r}: {exc}")
-    if len(maps) < args.episodes:
-        raise SystemExit(f"--maps {args.maps!r} holds {len(maps)} maps; --episodes {args.episodes} needs as many")
+    maps = load_episode_maps(args.maps, cfg.env.map_size, args.episodes)
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: expected 1 or more")
     planner = play(cfg, maps, make_policy("belief", cfg, None, hybrid=False), "belief", args.seeds)

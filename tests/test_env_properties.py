@@ -5,7 +5,7 @@ from conftest import make_cfg, random_maps
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hmasar_ti.env import SearchEnv
+from hmasar_ti.env import UNBATCHED_STATE, SearchEnv
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -69,5 +69,5 @@ def test_copied_rows_step_on_as_their_sources(map_seed, action_seed, env_seed, s
         assert torch.equal(b_obs, s_obs[rows])
         mine = branch.state_tensors()
         for k, v in src.state_tensors().items():
-            if k != "disc" and k != "next_episode":
+            if k not in UNBATCHED_STATE:
                 assert torch.equal(mine[k], v[rows]), k
